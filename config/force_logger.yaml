@@ -4,7 +4,8 @@ force_logger:
     topics:
       - /qddleg/wrench
       - /joint_states
-      - /qddleg/joint_command
+      - /qddleg/joint_trajectory
+      - /qddleg/controller_heartbeat
       - /qddleg/jump_plan
       - /qddleg/controller_state
       - /diagnostics
@@ -21,5 +22,6 @@ force_logger:
     # contact detector (hysteresis) for the jump metrics; standing weight of config/leg.yaml ~ 6.5 N
     contact_on_n: 2.0
     contact_off_n: 1.0
+    contact_samples: 2          # the controller's detector uses the same thresholds
     push_on_n: 10.0
     min_flight_s: 0.01

@@ -4,17 +4,12 @@ sim_bridge:
   ros__parameters:
     backend: pybullet              # pybullet | fake (in-memory, for tests) | hardware
     leg_description: leg_knee_extensor.yaml   # same record as the controller's (config/)
-    command_mode: effort           # effort | impedance (tau_ff + kp (q_des-q) + kd (qd_des-qd))
-    hip_kp: 0.0                    # impedance gains (N m/rad, N m s/rad), per joint
-    hip_kd: 0.0
-    knee_kp: 0.0
-    knee_kd: 0.0
     publish_rate_hz: 1000.0        # /joint_states + /qddleg/wrench
     physics_rate_hz: 4000.0        # physics and torque law (thesis control rate)
     timing: realtime               # realtime | lockstep
-    lockstep_timeout_s: 1.0        # lockstep: wall time waited for a command before advancing
-    command_timeout_s: 0.05        # newest command older than this -> damping
-    damping_kd: 0.5                # damping gain while stale (N m s/rad)
+    lockstep_timeout_s: 1.0        # lockstep: wall time waited for the controller; then it is lost
+    command_timeout_s: 0.25        # controller silent this long past its trajectories -> damping
+    damping_kd: 0.5                # damping gain after a timeout (N m s/rad)
     damping_duration_s: 1.0        # then zero torque
     gui: false                     # pybullet GUI for a person to watch (needs a display)
     diagnostics_rate_hz: 1.0

@@ -138,8 +138,25 @@ class TorqueSpeedEnvelope:
         limit = np.where(braking, self.peak_torque_nm, self.motoring_limit_nm(speed))
         return limit if limit.ndim else float(limit)
 
+    def torque_limit_nm(self, torque_nm: float, speed_rad_s: float) -> float:
+        """Largest |torque| (N m) for a torque of ``torque_nm``'s sign at ``speed_rad_s``.
+
+        The scalar form of :meth:`max_torque_nm` (plain floats: it runs in every physics step
+        of the drive law); the two agree everywhere (tested on a grid).
+        """
+        if torque_nm * speed_rad_s < 0.0:  # braking: the current limit alone
+            return self.peak_torque_nm
+        speed = abs(speed_rad_s)
+        if self.kind == "box":
+            return self.peak_torque_nm if speed <= self.no_load_speed_rad_s else 0.0
+        line = self.stall_torque_nm * (1.0 - speed / self.no_load_speed_rad_s)
+        return max(0.0, min(self.peak_torque_nm, line))
+
     def clip(self, torque_nm: Any, speed_rad_s: Any) -> Any:
-        """Clip a requested torque to the envelope at the current speed."""
+        """Clip a requested torque to the envelope at the current speed (scalars or arrays)."""
+        if isinstance(torque_nm, (int, float)) and isinstance(speed_rad_s, (int, float)):
+            limit = self.torque_limit_nm(float(torque_nm), float(speed_rad_s))
+            return max(-limit, min(limit, float(torque_nm)))
         torque = np.asarray(torque_nm, dtype=float)
         limit = self.max_torque_nm(speed_rad_s, torque)
         clipped = np.clip(torque, -limit, limit)

@@ -1,46 +1,47 @@
-"""Joint controller of the jumping leg: phase logic and control laws, ROS-free.
+"""Jump controller of the leg: the supervisor's phases and the setpoints it schedules, ROS-free.
 
-The node :mod:`qddleg_ros.controller_node` is a thin shell around :class:`JumpController`:
-it feeds joint states (and, optionally, ground wrenches) into :meth:`JumpController.step`
-and publishes the :class:`~qddleg_core.records.JointCommand` it returns.
+The node :mod:`qddleg_ros.controller_node` is a thin shell around :class:`JumpController`: it
+feeds joint states (and ground wrenches, into the shared contact detector) into
+:meth:`JumpController.step` and publishes the :class:`~qddleg_core.trajectory.SetpointTrajectory`
+it returns. The bridge executes those trajectories at its physics/drive rate
+(:class:`qddleg_core.bridge_logic.SetpointScheduler`), so the push-off does not depend on the
+controller's or DDS's timing: the controller is the supervisor.
 
 Phases (:class:`Phase`)::
 
     disabled --enable--> idle --jump--> crouch --> push_off --> flight --> landing --> stand
         ^                 ^                                                           |
         |                 +----------------------- (jump again from stand) <---------+
-        +-- enable(False) from anywhere;  stop / stale states / speed fault --> damping
+        +-- enable(False) from anywhere;  stop / lost bridge / speed fault --> damping
+
+What each phase sends (gains, setpoints and feed-forward travel with every point):
 
 * ``disabled``: zero torque. ``damping``: ``tau = -kd_damping qd`` (latched until enabled).
-* ``idle``: a minimum-jerk move from the pose at enabling to the stand pose, then a hold with
-  gravity support ``tau_g = -J(q)^T [0, M g]`` (the massless-leg weight torque).
-* ``crouch``: a minimum-jerk move to the plan's first node, then a short hold (``settle``).
-* ``push_off``: the plan in time:
-  ``tau = tau_plan(t) + Kp (q_plan(t) - q) + Kd (qd_plan(t) - qd)``.
-  Between nodes the position is a cubic Hermite interpolant of the node positions and
-  velocities (C1, exact at the nodes and consistent with the plan's smooth Bezier motion);
-  velocity and torque are interpolated linearly.
-* ``flight``: entered when the plan's end is reached (the plan's force is zero there) or, with a
-  wrench stream, when the vertical force stays below ``flight_force_threshold_n`` for
-  ``contact_samples`` samples late in the push-off (``t >= 0.8 T_st``); the leg retracts to the
-  landing pose (hip-to-foot distance ``leg.landing_height_m``) with the flight gains.
-* ``landing``: touch-down detected from the wrench (``F_z`` above
-  ``touchdown_force_threshold_n`` for ``contact_samples`` samples, hysteresis against the flight
-  threshold) or the kinematics (foot height ``z + p_z(q)`` below ``touchdown_clearance_m`` while
-  descending), only after ``min_flight_time_s``; a low-stiffness, well-damped PD to the stand
-  pose plus gravity support, every torque clipped to the actuator envelope.
-* ``stand``: settled after landing (speeds below tolerance for ``settle_time_s``): the stand hold.
+* ``idle`` (on enable): a minimum-jerk move from the measured pose to the stand pose with the
+  stance gains, then its hold; the feed-forward is the standing torque of the reference pose
+  (:meth:`~qddleg_core.leg.LegDescription.standing_torque_nm`: the weight through the
+  Jacobian plus the links' own weight, so the foot pushes straight down).
+* ``crouch`` .. ``flight`` (on ``jump``): **one trajectory, sent ahead** (start stamped
+  ``trajectory_lead_s`` after the newest state): the minimum-jerk crouch to the plan's first
+  node, a ``settle_time_s`` hold, the plan's nodes (positions, velocities, torques, stance
+  gains), then the retraction to the landing pose (``retract_time_s``, flight gains, no
+  feed-forward) and its hold. The phases follow the trajectory's clock; ``flight`` starts at
+  the plan's end.
+* ``landing`` (touch-down seen by the contact detector, or without a wrench the kinematics,
+  after ``min_flight_time_s``): a compliant hold of the stand pose (landing gains + standing
+  torque), sent at once.
+* ``stand`` (speeds below tolerance for ``settle_time_s``): the stand hold with stance gains.
 
-Every torque sent in effort mode is clipped to the actuator envelope at the measured speed;
-every position setpoint is clamped into the joint limits; a measured joint speed beyond the
-leg's ``velocity_max_rad_s`` is a fault (damping).
+Command modes (:class:`CommandMode`): ``impedance`` (default) sends the trajectories above;
+``effort`` evaluates the same trajectory in the controller at every joint state and sends the
+drive law's torque (the one :class:`~qddleg_core.backend.DriveLaw`, envelope-clipped) as a
+one-point effort setpoint (kp = kd = 0): the PD loop then closes through DDS, which only
+lockstep timing makes deterministic. ``disabled`` and ``damping`` send the same gain setpoints
+in both modes.
 
-Command modes (:class:`CommandMode`): in ``effort`` mode the command carries the full torque
-(position/velocity empty). In ``impedance`` mode it carries the feed-forward torque and
-position/velocity setpoints for the bridge's own gains ``(Kp_b, Kd_b)``; when a phase wants
-other gains ``(Kp, Kd)`` the setpoints are rescaled, ``q_sp = q + Kp/Kp_b (q_ref - q)``
-(likewise for the velocity), so that the bridge's law evaluated at the state the controller saw
-equals the phase's law; with equal gains the setpoints are the reference itself.
+Safety: a measured joint speed beyond the leg's ``velocity_max_rad_s`` is a fault (damping);
+positions are clamped into the joint limits; enabling is refused unless the foot is on the
+ground and the leg is slow; plans beyond the envelope are refused (:func:`check_plan`).
 """
 
 from __future__ import annotations
@@ -53,12 +54,14 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import NDArray
 
-from qddleg_core import GRAVITY_M_S2
+from qddleg_core.backend import DriveLaw
+from qddleg_core.contact import ContactConfig, ContactDetector, foot_on_ground
 from qddleg_core.errors import ConfigError
 from qddleg_core.kinematics import foot_jacobian, foot_position, inverse_kinematics
 from qddleg_core.leg import LegDescription
 from qddleg_core.plan import JumpPlan
-from qddleg_core.records import JointCommand, LegState, WrenchSample
+from qddleg_core.records import LegState, WrenchSample
+from qddleg_core.trajectory import SetpointTrajectory, TrajectoryPlayer
 
 FloatArray = NDArray[np.float64]
 
@@ -82,7 +85,7 @@ JUMPING_PHASES = (Phase.CROUCH, Phase.PUSH_OFF, Phase.FLIGHT, Phase.LANDING)
 
 
 class CommandMode(StrEnum):
-    """How commands reach the bridge: full torque, or feed-forward plus impedance setpoints."""
+    """Who closes the joint loop: the bridge (``impedance``) or the controller (``effort``)."""
 
     EFFORT = "effort"
     IMPEDANCE = "impedance"
@@ -98,12 +101,23 @@ def _pair(name: str, value: Sequence[float] | float, minimum: float = 0.0) -> tu
     return values[0], values[1]
 
 
+GAIN_FIELDS = (
+    "kp_nm_per_rad",
+    "kd_nm_s_per_rad",
+    "flight_kp_nm_per_rad",
+    "flight_kd_nm_s_per_rad",
+    "landing_kp_nm_per_rad",
+    "landing_kd_nm_s_per_rad",
+    "damping_kd_nm_s_per_rad",
+)
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """Gains, thresholds and timing of :class:`JumpController` (SI units; pairs are hip, knee).
 
     Attributes:
-        command_mode: ``"effort"`` or ``"impedance"``.
+        command_mode: ``"impedance"`` (trajectories for the bridge) or ``"effort"``.
         kp_nm_per_rad: Stance (idle, crouch, push-off, stand) stiffness.
         kd_nm_s_per_rad: Stance damping.
         flight_kp_nm_per_rad: Retraction stiffness in flight.
@@ -111,27 +125,35 @@ class ControllerConfig:
         landing_kp_nm_per_rad: Landing stiffness (low: compliant).
         landing_kd_nm_s_per_rad: Landing damping.
         damping_kd_nm_s_per_rad: Damping of the ``damping`` phase.
-        bridge_kp_nm_per_rad: Gains the bridge applies in impedance mode (must match the bridge).
-        bridge_kd_nm_s_per_rad: Damping the bridge applies in impedance mode.
         move_speed_rad_s: Peak joint speed of the slow moves (idle, crouch).
         min_move_time_s: Shortest slow move.
         settle_time_s: Hold after the crouch before push-off, and settling time to ``stand``.
+        retract_time_s: Retraction to the landing pose after the plan's end.
+        trajectory_lead_s: How far after the newest state the jump trajectory starts (covers
+            the delivery to the bridge; a later arrival starts late, counted by the bridge).
+        trajectory_sample_s: Point spacing of the sampled moves (the bridge interpolates).
         stand_velocity_tolerance_rad_s: Joint speeds below which the leg counts as still.
         stand_position_tolerance_rad: Distance from the stand pose that still counts as standing.
-        flight_force_threshold_n: Vertical force below which the foot is unloaded.
-        touchdown_force_threshold_n: Vertical force above which the foot is loaded (> flight).
-        contact_samples: Consecutive samples a force condition must hold (hysteresis).
-        touchdown_clearance_m: Kinematic touch-down: foot height above ground below this.
+        enable_velocity_tolerance_rad_s: Joint speeds above which enabling is refused.
+        enable_rail_speed_tolerance_m_s: Carriage speed above which enabling is refused.
+        rail_is_measured: The rail position is measured (simulation): a foot at the ground by
+            the kinematics may be enabled even unloaded (a leg just reset, motors off). False
+            on a stand whose rail height is derived from the kinematics (the hardware
+            bridge): only the force sensor tells the ground from the air.
+        contact_on_n: Contact detector: force above which the foot is loaded (N).
+        contact_off_n: Contact detector: force below which the foot is unloaded (N).
+        contact_samples: Contact detector: consecutive samples a change needs.
+        touchdown_clearance_m: Kinematic contact (no wrench): foot height below this.
         min_flight_time_s: Touch-down is not looked for earlier in flight.
         max_flight_time_s: Flight longer than this is a fault (damping).
         plan_torque_tolerance: Relative tolerance of the plan's torques against the envelope.
         plan_speed_tolerance: Relative tolerance of the plan's speeds against the limits.
         plan_kinematic_tolerance_m: Allowed mismatch of the plan's z and q (forward kinematics).
-        gravity_support: Whether stance phases add the weight torque ``-J^T [0, M g]``.
-        wrench_timeout_s: A wrench older than this is ignored (kinematic detection is used).
+        gravity_support: Whether stance phases add the standing torque.
+        wrench_timeout_s: A wrench older than this (state time) is not used (kinematics then).
     """
 
-    command_mode: str = "effort"
+    command_mode: str = "impedance"
     kp_nm_per_rad: tuple[float, float] = (30.0, 30.0)
     kd_nm_s_per_rad: tuple[float, float] = (0.5, 0.5)
     flight_kp_nm_per_rad: tuple[float, float] = (5.0, 3.0)
@@ -139,16 +161,20 @@ class ControllerConfig:
     landing_kp_nm_per_rad: tuple[float, float] = (8.0, 8.0)
     landing_kd_nm_s_per_rad: tuple[float, float] = (0.4, 0.4)
     damping_kd_nm_s_per_rad: tuple[float, float] = (0.05, 0.05)
-    bridge_kp_nm_per_rad: tuple[float, float] = (30.0, 30.0)
-    bridge_kd_nm_s_per_rad: tuple[float, float] = (0.3, 0.3)
     move_speed_rad_s: float = 2.0
     min_move_time_s: float = 0.3
     settle_time_s: float = 0.2
+    retract_time_s: float = 0.08
+    trajectory_lead_s: float = 0.02
+    trajectory_sample_s: float = 0.01
     stand_velocity_tolerance_rad_s: float = 0.2
     stand_position_tolerance_rad: float = 0.1
-    flight_force_threshold_n: float = 1.0
-    touchdown_force_threshold_n: float = 3.0
-    contact_samples: int = 2
+    enable_velocity_tolerance_rad_s: float = 2.0
+    enable_rail_speed_tolerance_m_s: float = 0.5
+    rail_is_measured: bool = True
+    contact_on_n: float = ContactConfig.contact_on_n
+    contact_off_n: float = ContactConfig.contact_off_n
+    contact_samples: int = ContactConfig.contact_samples
     touchdown_clearance_m: float = 0.003
     min_flight_time_s: float = 0.05
     max_flight_time_s: float = 3.0
@@ -163,23 +189,17 @@ class ControllerConfig:
             raise ConfigError(
                 "command_mode", f"must be effort or impedance, got {self.command_mode!r}"
             )
-        for name in (
-            "kp_nm_per_rad",
-            "kd_nm_s_per_rad",
-            "flight_kp_nm_per_rad",
-            "flight_kd_nm_s_per_rad",
-            "landing_kp_nm_per_rad",
-            "landing_kd_nm_s_per_rad",
-            "damping_kd_nm_s_per_rad",
-            "bridge_kp_nm_per_rad",
-            "bridge_kd_nm_s_per_rad",
-        ):
+        for name in GAIN_FIELDS:
             object.__setattr__(self, name, _pair(name, getattr(self, name)))
         for name in (
             "move_speed_rad_s",
             "min_move_time_s",
+            "retract_time_s",
+            "trajectory_sample_s",
             "stand_velocity_tolerance_rad_s",
             "stand_position_tolerance_rad",
+            "enable_velocity_tolerance_rad_s",
+            "enable_rail_speed_tolerance_m_s",
             "max_flight_time_s",
             "wrench_timeout_s",
         ):
@@ -188,31 +208,31 @@ class ControllerConfig:
                 raise ConfigError(name, f"must be > 0, got {value}")
         for name in (
             "settle_time_s",
+            "trajectory_lead_s",
             "touchdown_clearance_m",
             "min_flight_time_s",
             "plan_torque_tolerance",
             "plan_speed_tolerance",
             "plan_kinematic_tolerance_m",
-            "flight_force_threshold_n",
         ):
             value = float(getattr(self, name))
             if not math.isfinite(value) or value < 0.0:
                 raise ConfigError(name, f"must be >= 0, got {value}")
-        if self.touchdown_force_threshold_n <= self.flight_force_threshold_n:
-            raise ConfigError(
-                "touchdown_force_threshold_n", "must exceed flight_force_threshold_n"
-            )
-        if int(self.contact_samples) < 1:
-            raise ConfigError("contact_samples", "must be >= 1")
-        if self.command_mode == "impedance":
-            for name in ("bridge_kp_nm_per_rad", "bridge_kd_nm_s_per_rad"):
-                if min(getattr(self, name)) <= 0.0:
-                    raise ConfigError(name, "impedance mode needs the bridge's gains > 0")
+        self.contact()  # validates the detector's thresholds
 
     @property
     def mode(self) -> CommandMode:
         """The command mode as an enum."""
         return CommandMode(self.command_mode)
+
+    def contact(self) -> ContactConfig:
+        """The shared contact detector's thresholds."""
+        return ContactConfig(
+            contact_on_n=self.contact_on_n,
+            contact_off_n=self.contact_off_n,
+            push_on_n=max(ContactConfig.push_on_n, self.contact_on_n),
+            contact_samples=int(self.contact_samples),
+        )
 
 
 # --- plan handling -----------------------------------------------------------------------
@@ -305,79 +325,36 @@ def check_plan(
     return None
 
 
-@dataclass(frozen=True)
-class PlanSample:
-    """The plan at one instant: joint references and feed-forward (hip, knee)."""
+def plan_trajectory(
+    plan: JumpPlan,
+    kp_nm_per_rad: Sequence[float],
+    kd_nm_s_per_rad: Sequence[float],
+    last_kp_nm_per_rad: Sequence[float] | None = None,
+    last_kd_nm_s_per_rad: Sequence[float] | None = None,
+) -> SetpointTrajectory:
+    """The plan's nodes as setpoints: positions, velocities, torques, with the given gains.
 
-    position_rad: FloatArray
-    velocity_rad_s: FloatArray
-    torque_nm: FloatArray
-    z_m: float
-    z_dot_m_s: float
-
-
-class PlanTrajectory:
-    """Samples a :class:`JumpPlan` at any time in ``[0, T_st]`` (clamped outside).
-
-    Position: cubic Hermite through the node positions with the node velocities as slopes.
-    Velocity, torque, hip height and speed: linear between nodes.
+    The gains of the last node (those of whatever follows the plan) default to the plan's.
+    The bridge interpolates the nodes by cubic Hermite (the plan's smooth Bezier motion is
+    reproduced to the interpolation error; velocity its derivative).
     """
-
-    def __init__(self, plan: JumpPlan) -> None:
-        self.plan = plan
-        self.time_s = np.asarray(plan.time_s, dtype=float) - float(plan.time_s[0])
-        self.position = np.column_stack([plan.hip_position_rad, plan.knee_position_rad]).astype(
-            float
-        )
-        self.velocity = np.column_stack(
-            [plan.hip_velocity_rad_s, plan.knee_velocity_rad_s]
-        ).astype(float)
-        self.torque = np.column_stack([plan.hip_torque_nm, plan.knee_torque_nm]).astype(float)
-        self.duration_s = float(self.time_s[-1])
-
-    def sample(self, t_s: float) -> PlanSample:
-        """The references at ``t_s`` seconds after the start of push-off."""
-        t = min(max(float(t_s), 0.0), self.duration_s)
-        k = int(
-            np.clip(np.searchsorted(self.time_s, t, side="right") - 1, 0, len(self.time_s) - 2)
-        )
-        t0, t1 = self.time_s[k], self.time_s[k + 1]
-        h = t1 - t0
-        s = (t - t0) / h
-        h00 = 2 * s**3 - 3 * s**2 + 1
-        h10 = s**3 - 2 * s**2 + s
-        h01 = -2 * s**3 + 3 * s**2
-        h11 = s**3 - s**2
-        p0, p1 = self.position[k], self.position[k + 1]
-        v0, v1 = self.velocity[k], self.velocity[k + 1]
-        position = h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1
-        velocity = (1 - s) * v0 + s * v1
-        torque = (1 - s) * self.torque[k] + s * self.torque[k + 1]
-        z = (1 - s) * self.plan.z_m[k] + s * self.plan.z_m[k + 1]
-        z_dot = (1 - s) * self.plan.z_dot_m_s[k] + s * self.plan.z_dot_m_s[k + 1]
-        return PlanSample(position, velocity, torque, float(z), float(z_dot))
-
-
-# --- laws --------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, eq=False)
-class JointLaw:
-    """``tau = ff + kp (q_ref - q) + kd (qd_ref - qd)`` per joint (hip, knee)."""
-
-    position_rad: FloatArray
-    velocity_rad_s: FloatArray
-    kp: FloatArray
-    kd: FloatArray
-    feedforward_nm: FloatArray
-
-    def torque_nm(self, q: FloatArray, qd: FloatArray) -> FloatArray:
-        """The law at a joint state."""
-        return (
-            self.feedforward_nm
-            + self.kp * (self.position_rad - q)
-            + self.kd * (self.velocity_rad_s - qd)
-        )
+    count = plan.node_count
+    kp = np.tile(np.asarray(kp_nm_per_rad, dtype=float), (count, 1))
+    kd = np.tile(np.asarray(kd_nm_s_per_rad, dtype=float), (count, 1))
+    if last_kp_nm_per_rad is not None:
+        kp[-1] = last_kp_nm_per_rad
+    if last_kd_nm_s_per_rad is not None:
+        kd[-1] = last_kd_nm_s_per_rad
+    time = np.asarray(plan.time_s, dtype=float) - float(plan.time_s[0])
+    return SetpointTrajectory(
+        math.nan,
+        time,
+        np.column_stack([plan.hip_position_rad, plan.knee_position_rad]),
+        np.column_stack([plan.hip_velocity_rad_s, plan.knee_velocity_rad_s]),
+        np.column_stack([plan.hip_torque_nm, plan.knee_torque_nm]),
+        kp,
+        kd,
+    )
 
 
 def min_jerk(
@@ -393,18 +370,34 @@ def min_jerk(
     return start + shape * delta, rate * delta
 
 
-@dataclass
-class _Move:
-    start: FloatArray
-    goal: FloatArray
-    start_s: float
-    duration_s: float
+def min_jerk_acceleration(
+    start: FloatArray, goal: FloatArray, duration_s: float, t_s: float
+) -> FloatArray:
+    """The acceleration of :func:`min_jerk` at ``t_s``."""
+    if duration_s <= 0.0:
+        return np.zeros_like(goal)
+    tau = min(max(t_s / duration_s, 0.0), 1.0)
+    return (60 * tau - 180 * tau**2 + 120 * tau**3) / duration_s**2 * (goal - start)
 
-    def at(self, t_s: float) -> tuple[FloatArray, FloatArray]:
-        return min_jerk(self.start, self.goal, self.duration_s, t_s - self.start_s)
 
-    def done(self, t_s: float) -> bool:
-        return t_s - self.start_s >= self.duration_s
+@dataclass(frozen=True, eq=False)
+class StepResult:
+    """What one control step decided.
+
+    Attributes:
+        phase: The phase after the step.
+        trajectory: A new trajectory to send (None: nothing new).
+        effort_nm: Effort mode in an active phase: the torque to send now (one-point effort
+            setpoint), envelope-clipped by the drive law; else None.
+        reference_rad: The schedule's position setpoint at this state (hip, knee).
+        transitions: Phase changes in this step.
+    """
+
+    phase: Phase
+    trajectory: SetpointTrajectory | None
+    effort_nm: FloatArray | None
+    reference_rad: FloatArray
+    transitions: tuple[Transition, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -417,36 +410,24 @@ class Transition:
     reason: str
 
 
-@dataclass(frozen=True, eq=False)
-class StepResult:
-    """What one control step produced."""
-
-    command: JointCommand
-    phase: Phase
-    torque_nm: FloatArray
-    """The torque the phase's law gives at the measured state, after envelope clipping."""
-    reference_rad: FloatArray
-    torque_clipped: bool
-    transitions: tuple[Transition, ...] = ()
-
-
 @dataclass
 class ControllerCounters:
     """Counts reported in diagnostics."""
 
     steps: int = 0
+    trajectories: int = 0
     clipped_steps: int = 0
-    position_limit_steps: int = 0
     jumps: int = 0
     refused_plans: int = 0
     refused_jumps: int = 0
+    refused_enables: int = 0
     faults: int = 0
     last_refusal: str = ""
     extras: dict[str, float] = field(default_factory=dict)
 
 
 class JumpController:
-    """The jump controller's phase machine and laws (one instance per leg).
+    """The jump controller's phase machine and the setpoints it schedules (one per leg).
 
     Args:
         leg: The leg description (limits, envelopes, masses, kinematics).
@@ -458,38 +439,71 @@ class JumpController:
         self.config = config or ControllerConfig()
         self.phase = Phase.DISABLED
         self.plan: JumpPlan | None = None
-        self.trajectory: PlanTrajectory | None = None
+        self.plan_refusal = ""
         self.counters = ControllerCounters()
         self.transitions: list[Transition] = []
         self.last_reason = "start-up"
+        l1, l2 = leg.thigh.length_m, leg.shank.length_m
         self.stand_pose = np.array(
-            inverse_kinematics(
-                leg.foot_offset_x_m, -leg.stand_height_m, leg.thigh.length_m, leg.shank.length_m
-            )
+            inverse_kinematics(leg.foot_offset_x_m, -leg.stand_height_m, l1, l2)
         )
         self.landing_pose = np.array(
-            inverse_kinematics(
-                leg.foot_offset_x_m, -leg.landing_height_m, leg.thigh.length_m, leg.shank.length_m
-            )
+            inverse_kinematics(leg.foot_offset_x_m, -leg.landing_height_m, l1, l2)
         )
-        self._pending: list[Transition] = []
-        self._pending_enable: bool | None = None
-        self._pending_jump = False
-        self._pending_stop = False
-        self._phase_start_s = 0.0
-        self._move: _Move | None = None
-        self._still_since_s: float | None = None
-        self._contact_count = 0
-        self._free_count = 0
-        self._last_state: LegState | None = None
-        self._push_start_s = 0.0
-        self._take_off_s: float | None = None
-        self._envelopes = (leg.hip_actuator.envelope, leg.knee_actuator.envelope)
+        self.detector = ContactDetector(self.config.contact())
+        self.drive = DriveLaw((leg.hip_actuator.envelope, leg.knee_actuator.envelope))
         self._low = np.array([leg.hip_limits.position_min_rad, leg.knee_limits.position_min_rad])
         self._high = np.array([leg.hip_limits.position_max_rad, leg.knee_limits.position_max_rad])
         self._speed_max = np.array(
             [leg.hip_limits.velocity_max_rad_s, leg.knee_limits.velocity_max_rad_s]
         )
+        self._stand_target = self.stand_pose.copy()
+        self._pending: list[Transition] = []
+        self._pending_enable: bool | None = None
+        self._pending_jump = False
+        self._pending_stop = False
+        self._outgoing: SetpointTrajectory | None = None
+        self._player = TrajectoryPlayer(SetpointTrajectory.zero_torque(), 0.0)
+        self._phase_start_s = 0.0
+        self._push_start_s = math.inf
+        self._still_since_s: float | None = None
+        self._last_state: LegState | None = None
+        self._wrench_stamp_s = -math.inf
+
+    # --- configuration ------------------------------------------------------------------
+
+    def reconfigure(self, config: ControllerConfig) -> None:
+        """New gains and thresholds (the next trajectory uses them; the detector's thresholds
+        change at once)."""
+        self.config = config
+        self.detector.config = config.contact()
+
+    # --- inputs -------------------------------------------------------------------------
+
+    def add_wrench(self, wrench: WrenchSample) -> None:
+        """Feed the contact detector (every wrench sample, in time order)."""
+        if np.all(np.isfinite(wrench.force)) and math.isfinite(wrench.stamp_s):
+            self.detector.update(float(wrench.stamp_s), float(wrench.force[2]))
+            self._wrench_stamp_s = max(self._wrench_stamp_s, float(wrench.stamp_s))
+
+    def restart_clock(self) -> None:
+        """The states' clock went backwards (a restarted bridge): forget the contact state."""
+        self.detector.reset()
+        self._wrench_stamp_s = -math.inf
+
+    def foot_height_m(self, state: LegState) -> float:
+        """Foot height above the ground from the kinematics: ``z + p_z(q)`` (m)."""
+        _, foot_z = foot_position(
+            state.position[1], state.position[2], self.leg.thigh.length_m, self.leg.shank.length_m
+        )
+        return float(state.position[0] + foot_z)
+
+    def foot_in_contact(self, state: LegState) -> bool:
+        """Ground contact: the contact detector while wrenches are fresh, else the kinematics."""
+        fresh = abs(state.stamp_s - self._wrench_stamp_s) <= self.config.wrench_timeout_s
+        if fresh and self.detector.in_contact is not None:
+            return bool(self.detector.in_contact)
+        return foot_on_ground(self.foot_height_m(state), self.config.touchdown_clearance_m)
 
     # --- requests (applied at the next step; safe to call from service callbacks) -------
 
@@ -506,15 +520,57 @@ class JumpController:
         if reason:
             self.counters.refused_plans += 1
             self.counters.last_refusal = reason
+            self.plan_refusal = reason
             return reason
         self.plan = plan
-        self.trajectory = PlanTrajectory(plan)
+        self.plan_refusal = ""
+        return None
+
+    def enable_refusal(self) -> str | None:
+        """Why enabling is refused now (None if the leg may be enabled)."""
+        state = self._last_state
+        if state is None:
+            return "no joint state received yet"
+        on_ground = self.foot_in_contact(state) or (
+            self.config.rail_is_measured
+            and foot_on_ground(self.foot_height_m(state), self.config.touchdown_clearance_m)
+        )
+        if not on_ground:
+            return (
+                "the foot is off the ground (leg in the air): enabling waits until it has "
+                "landed"
+            )
+        qd = np.abs(np.asarray(state.velocity[1:3], dtype=float))
+        k = int(np.argmax(qd))
+        if qd[k] > self.config.enable_velocity_tolerance_rad_s:
+            return (
+                f"the {ACTUATED[k]} moves at {qd[k]:.2f} rad/s (enabling needs < "
+                f"{self.config.enable_velocity_tolerance_rad_s:g} rad/s)"
+            )
+        rail = abs(float(state.velocity[0]))
+        if rail > self.config.enable_rail_speed_tolerance_m_s:
+            return (
+                f"the carriage moves at {rail:.2f} m/s (enabling needs < "
+                f"{self.config.enable_rail_speed_tolerance_m_s:g} m/s)"
+            )
         return None
 
     def enable(self, on: bool) -> tuple[bool, str]:
-        """Request enabling (-> idle: move to the stand pose) or disabling (-> zero torque)."""
-        if on and self._last_state is None:
-            return False, "no joint state received yet"
+        """Request enabling (-> idle: move from the measured pose to the stand pose and hold)
+        or disabling (-> zero torque).
+
+        Enabling is refused, with the reason, during a jump and unless the foot is on the
+        ground and the leg is slow. Enabling an enabled, standing controller starts the move
+        to the stand pose again from where the leg is (e.g. after the stand was reset).
+        """
+        if on:
+            reason = self.enable_refusal()
+            if reason is None and self.phase in JUMPING_PHASES:
+                reason = f"a jump is running (phase {self.phase.value})"
+            if reason:
+                self.counters.refused_enables += 1
+                self.counters.last_refusal = f"enable refused: {reason}"
+                return False, reason
         self._pending_enable = bool(on)
         return True, "enabling: moving to the stand pose" if on else "disabled: zero torque"
 
@@ -551,44 +607,101 @@ class JumpController:
         self._pending_jump = True
         return True, "jump started: crouching"
 
-    def fault(self, reason: str, stamp_s: float) -> None:
-        """Go to damping now (stale states, bad speeds): latched until enabled again."""
-        if self.phase not in (Phase.DISABLED, Phase.DAMPING):
-            self.counters.faults += 1
-            self._set_phase(Phase.DAMPING, stamp_s, reason)
+    def fault(self, reason: str, stamp_s: float) -> SetpointTrajectory | None:
+        """Go to damping now (lost bridge, bad speeds): latched until enabled again.
+
+        Returns the damping trajectory to send (None if already disabled or damping).
+        """
+        if self.phase in (Phase.DISABLED, Phase.DAMPING):
+            return None
+        self.counters.faults += 1
+        self._pending_jump = False
+        self._set_phase(Phase.DAMPING, stamp_s, reason)
+        return self._take_outgoing()
 
     def is_standing(self) -> bool:
         """Whether the leg holds the stand pose, still (a jump may start)."""
         state = self._last_state
         if state is None or self.phase not in (Phase.IDLE, Phase.STAND):
             return False
-        if self._move is not None and not self._move.done(state.stamp_s):
-            return False
+        if state.stamp_s < self._player.end_s:
+            return False  # the move to the stand pose is still running
         q = state.position[1:3]
         qd = state.velocity[1:3]
         return bool(
             np.max(np.abs(qd)) <= self.config.stand_velocity_tolerance_rad_s
-            and np.max(np.abs(q - self.stand_pose)) <= self.config.stand_position_tolerance_rad
+            and np.max(np.abs(q - self._stand_target)) <= self.config.stand_position_tolerance_rad
         )
+
+    @property
+    def push_start_s(self) -> float:
+        """Start of the current (or last) push-off on the state clock (inf before a jump)."""
+        return self._push_start_s
+
+    @property
+    def schedule(self) -> TrajectoryPlayer:
+        """The trajectory the controller last scheduled, as the bridge plays it."""
+        return self._player
 
     # --- the step -----------------------------------------------------------------------
 
-    def step(self, state: LegState, wrench: WrenchSample | None = None) -> StepResult:
-        """One control step at the state's time: phase logic, law, command (state's stamp)."""
+    def step(self, state: LegState) -> StepResult:
+        """One supervisor step at the state's time: requests, faults, phase logic."""
         now = float(state.stamp_s)
         self._last_state = state
         self.counters.steps += 1
-        q = np.asarray(state.position[1:3], dtype=float)
-        qd = np.asarray(state.velocity[1:3], dtype=float)
         self._apply_requests(state)
         if self.phase not in (Phase.DISABLED, Phase.DAMPING):
-            k = int(np.argmax(np.abs(qd) - self._speed_max))
-            if abs(qd[k]) > self._speed_max[k]:
-                self.fault(f"{ACTUATED[k]} speed {abs(qd[k]):.1f} rad/s beyond its limit", now)
-        force_z = self._force_z(wrench, now)
-        self._advance_phase(state, force_z)
-        law = self._law(state)
-        return self._command(state, law, q, qd)
+            qd = np.abs(np.asarray(state.velocity[1:3], dtype=float))
+            k = int(np.argmax(qd - self._speed_max))
+            if qd[k] > self._speed_max[k]:
+                self.fault(f"{ACTUATED[k]} speed {qd[k]:.1f} rad/s beyond its limit", now)
+        self._advance_phase(state)
+        reference = self._player.setpoint_at(now)
+        effort = None
+        if self.config.mode == CommandMode.EFFORT and self.phase not in (
+            Phase.DISABLED,
+            Phase.DAMPING,
+        ):
+            q = state.position[1:3].tolist()
+            qd_list = state.velocity[1:3].tolist()
+            requested, applied = self.drive.torques_nm(reference, q, qd_list)
+            if applied != requested:
+                self.counters.clipped_steps += 1
+            effort = np.array(applied)
+        transitions, self._pending = tuple(self._pending), []
+        return StepResult(
+            self.phase, self._take_outgoing(), effort, reference.position_rad, transitions
+        )
+
+    def _take_outgoing(self) -> SetpointTrajectory | None:
+        outgoing, self._outgoing = self._outgoing, None
+        if outgoing is None:
+            return None
+        if self.config.mode == CommandMode.EFFORT and self.phase not in (
+            Phase.DISABLED,
+            Phase.DAMPING,
+        ):
+            return None  # effort mode: the controller plays it and sends torques
+        self.counters.trajectories += 1
+        return outgoing
+
+    def _schedule(self, trajectory: SetpointTrajectory, start_s: float, on_receipt: bool) -> None:
+        """Play ``trajectory`` from ``start_s``; send it (NaN start if ``on_receipt``)."""
+        clamped_position = np.clip(trajectory.position_rad, self._low, self._high)
+        trajectory = SetpointTrajectory(
+            math.nan if on_receipt else start_s,
+            trajectory.time_from_start_s,
+            clamped_position,
+            trajectory.velocity_rad_s,
+            trajectory.feedforward_nm,
+            trajectory.kp_nm_per_rad,
+            trajectory.kd_nm_s_per_rad,
+            trajectory.has_position,
+            trajectory.has_velocity,
+        )
+        self._player = TrajectoryPlayer(trajectory, start_s)
+        self._outgoing = trajectory
 
     def _apply_requests(self, state: LegState) -> None:
         now = state.stamp_s
@@ -601,34 +714,256 @@ class JumpController:
             if not on:
                 self._pending_jump = False
                 self._set_phase(Phase.DISABLED, now, "disable requested")
-            elif self.phase in (Phase.DISABLED, Phase.DAMPING):
-                self._start_idle(state, "enable requested")
+            elif self.phase not in JUMPING_PHASES:
+                q = np.asarray(state.position[1:3], dtype=float)
+                self._schedule(self._stand_up(q), now, on_receipt=True)
+                if self.phase == Phase.IDLE:
+                    self._pending.append(Transition(now, Phase.IDLE, Phase.IDLE, "re-enabled"))
+                self._set_phase(Phase.IDLE, now, "enable requested")
         if self._pending_jump:
             self._pending_jump = False
-            if self.phase in (Phase.IDLE, Phase.STAND) and self.trajectory is not None:
+            if self.phase in (Phase.IDLE, Phase.STAND) and self.plan is not None:
                 self.counters.jumps += 1
-                start = self.trajectory.sample(0.0).position_rad
-                self._start_move(state, start)
+                start = now + self.config.trajectory_lead_s
+                trajectory, push_offset = self._jump_trajectory(self.plan)
+                self._schedule(trajectory, start, on_receipt=False)
+                self._push_start_s = start + push_offset
                 self._set_phase(Phase.CROUCH, now, "jump requested")
 
-    def _force_z(self, wrench: WrenchSample | None, now: float) -> float | None:
-        if wrench is None or abs(now - wrench.stamp_s) > self.config.wrench_timeout_s:
-            return None
-        return float(wrench.force[2])
+    # --- trajectories -------------------------------------------------------------------
 
-    def _start_move(self, state: LegState, goal: FloatArray) -> None:
-        start = np.asarray(state.position[1:3], dtype=float)
+    def _standing_torque(self, positions: FloatArray) -> FloatArray:
+        if not self.config.gravity_support:
+            return np.zeros_like(positions)
+        return np.array([self.leg.standing_torque_nm(q[0], q[1]) for q in positions])
+
+    def _move(
+        self,
+        start: FloatArray,
+        goal: FloatArray,
+        kp: Sequence[float] | None = None,
+        kd: Sequence[float] | None = None,
+        feedforward: bool = True,
+    ) -> SetpointTrajectory:
+        """A sampled minimum-jerk move ``start`` -> ``goal`` (stance gains, standing torque)."""
+        config = self.config
         distance = float(np.max(np.abs(goal - start)))
-        duration = max(
-            self.config.min_move_time_s, 1.875 * distance / self.config.move_speed_rad_s
-        )
-        self._move = _Move(
-            start.copy(), np.asarray(goal, dtype=float).copy(), float(state.stamp_s), duration
+        duration = max(config.min_move_time_s, 1.875 * distance / config.move_speed_rad_s)
+        return self._sampled_move(
+            start,
+            goal,
+            duration,
+            config.kp_nm_per_rad if kp is None else kp,
+            config.kd_nm_s_per_rad if kd is None else kd,
+            feedforward,
         )
 
-    def _start_idle(self, state: LegState, reason: str) -> None:
-        self._start_move(state, self.stand_pose)
-        self._set_phase(Phase.IDLE, state.stamp_s, reason)
+    def _sampled_move(
+        self,
+        start: FloatArray,
+        goal: FloatArray,
+        duration_s: float,
+        kp: Sequence[float],
+        kd: Sequence[float],
+        feedforward: bool,
+    ) -> SetpointTrajectory:
+        count = max(2, int(math.ceil(duration_s / self.config.trajectory_sample_s)) + 1)
+        times = np.linspace(0.0, duration_s, count)
+        samples = [min_jerk(start, goal, duration_s, t) for t in times]
+        positions = np.array([sample[0] for sample in samples])
+        velocities = np.array([sample[1] for sample in samples])
+        torque = self._standing_torque(positions) if feedforward else np.zeros_like(positions)
+        return SetpointTrajectory.from_points(times, positions, velocities, torque, kp, kd)
+
+    def _jump_trajectory(self, plan: JumpPlan) -> tuple[SetpointTrajectory, float]:
+        """Crouch, settle, push-off, retraction and hold in one trajectory; returns it and the
+        push-off's start offset."""
+        config = self.config
+        push = self._rolling_plan(
+            plan_trajectory(
+                plan,
+                config.kp_nm_per_rad,
+                config.kd_nm_s_per_rad,
+                config.flight_kp_nm_per_rad,
+                config.flight_kd_nm_s_per_rad,
+            ),
+            plan,
+            self._stand_target,
+        )
+        first, last = push.position_rad[0], push.position_rad[-1]
+        crouch = self._ground_move(self._stand_target, float(plan.z_m[0]), first)
+        retract = self._sampled_move(
+            last,
+            self.landing_pose,
+            config.retract_time_s,
+            config.flight_kp_nm_per_rad,
+            config.flight_kd_nm_s_per_rad,
+            feedforward=False,
+        )
+        # The retraction starts from rest at the plan's last pose (the plan's end velocity is
+        # braked by the flight damping): its first point is its second sample.
+        first_sample_s = float(retract.time_from_start_s[1])
+        retract_tail = SetpointTrajectory(
+            math.nan,
+            retract.time_from_start_s[1:] - first_sample_s,
+            retract.position_rad[1:],
+            retract.velocity_rad_s[1:],
+            retract.feedforward_nm[1:],
+            retract.kp_nm_per_rad[1:],
+            retract.kd_nm_s_per_rad[1:],
+        )
+        # Settle: the crouch's last point held (its gains) while the feed-forward ramps from
+        # the standing torque to the plan's first torque.
+        settle_s = max(config.settle_time_s, 1e-3)
+        push_offset = crouch.duration_s + settle_s
+        whole = crouch.then(push, settle_s).then(retract_tail, first_sample_s)
+        return whole, push_offset
+
+    def _rolling_plan(
+        self, push: SetpointTrajectory, plan: JumpPlan, anchor: FloatArray
+    ) -> SetpointTrajectory:
+        """The plan's push-off on the round foot that rolls from where it stands.
+
+        The plan's kinematics hold a point foot below the hip; the stand's foot is a sphere
+        fixed to the shank, which rolls as the shank turns (:meth:`_rolling_pose`). Each node
+        keeps the plan's hip height, hip speed and ground force: its joint angles are the
+        rolling pose at that height, its joint speeds ``J_r^-1 [0, -z_dot]`` and its torques
+        the plan's plus ``-(J(q_rolled) - J(q_plan))^T [0, F_z]`` (the same vertical force
+        through the moved foot). Without this, the PD would pull the rolled foot back under
+        the hip: a lateral force at the edge of the friction cone. Nodes that leave the
+        workspace keep the plan's values.
+        """
+        l1, l2, r = self.leg.thigh.length_m, self.leg.shank.length_m, self.leg.foot_radius_m
+        if r <= 0.0:
+            return push
+        position = push.position_rad.copy()
+        velocity = push.velocity_rad_s.copy()
+        torque = push.feedforward_nm.copy()
+        for k in range(plan.node_count):
+            q = self._rolling_pose(anchor, float(plan.z_m[k]))
+            if q is None:
+                continue
+            jacobian = foot_jacobian(q[0], q[1], l1, l2)
+            rolling = jacobian + np.array([[r, r], [0.0, 0.0]])
+            try:
+                qd = np.linalg.solve(rolling, np.array([0.0, -float(plan.z_dot_m_s[k])]))
+            except np.linalg.LinAlgError:
+                continue
+            planned = foot_jacobian(position[k, 0], position[k, 1], l1, l2)
+            force = np.array([0.0, float(plan.force_z_n[k])])
+            torque[k] = torque[k] - (jacobian - planned).T @ force
+            position[k], velocity[k] = q, qd
+        return SetpointTrajectory(
+            push.start_s,
+            push.time_from_start_s,
+            position,
+            velocity,
+            torque,
+            push.kp_nm_per_rad,
+            push.kd_nm_s_per_rad,
+        )
+
+    def _hold(self, kp: Sequence[float], kd: Sequence[float]) -> SetpointTrajectory:
+        """Hold the stand target (the stand height with the foot where it is)."""
+        target = self._stand_target
+        return SetpointTrajectory.hold(target, kp, kd, self._standing_torque(target[None])[0])
+
+    def _pose_at(self, foot_x_m: float, height_m: float) -> FloatArray | None:
+        """Joint angles with the foot ``foot_x_m`` ahead of the hip, ``height_m`` below it."""
+        try:
+            return np.array(
+                inverse_kinematics(
+                    foot_x_m, -height_m, self.leg.thigh.length_m, self.leg.shank.length_m
+                )
+            )
+        except ValueError:
+            return None
+
+    def _rolling_pose(self, anchor: FloatArray, height_m: float) -> FloatArray | None:
+        """Joint angles at hip height ``height_m`` with the round foot rolled, without
+        slipping, from where it stands at the pose ``anchor``.
+
+        The foot is a sphere of radius r fixed to the shank: turning the shank by d(theta)
+        (theta = q_hip + q_knee) rolls its centre by ``-r d(theta)`` along the ground, so
+        ``p_x(q) + r theta = p_x(anchor) + r theta_anchor`` and ``p_z(q) = -height``
+        (Newton's method from the point-foot pose). None outside the workspace.
+        """
+        l1, l2, r = self.leg.thigh.length_m, self.leg.shank.length_m, self.leg.foot_radius_m
+        x_anchor, _ = foot_position(anchor[0], anchor[1], l1, l2)
+        rolled = float(x_anchor) + r * float(anchor[0] + anchor[1])
+        q = self._pose_at(float(x_anchor), height_m)
+        if q is None:
+            return None
+        for _ in range(20):
+            x, z = foot_position(q[0], q[1], l1, l2)
+            residual = np.array([float(x) + r * float(q[0] + q[1]) - rolled, float(z) + height_m])
+            if np.max(np.abs(residual)) < 1e-12:
+                break
+            jacobian = foot_jacobian(q[0], q[1], l1, l2) + np.array([[r, r], [0.0, 0.0]])
+            try:
+                q = q - np.linalg.solve(jacobian, residual)
+            except np.linalg.LinAlgError:
+                return None
+        return q if np.all(np.isfinite(q)) else None
+
+    def _stand_up(self, q: FloatArray) -> SetpointTrajectory:
+        """The move from ``q`` to the stand height, the foot kept where it stands."""
+        target = self._rolling_pose(q, self.leg.stand_height_m)
+        self._stand_target = target if target is not None else self.stand_pose.copy()
+        return self._ground_move(q, self.leg.stand_height_m, self._stand_target)
+
+    def _ground_move(
+        self, start: FloatArray, height_m: float, goal: FloatArray
+    ) -> SetpointTrajectory:
+        """A minimum-jerk move of the hip height with the foot rolling where it stands.
+
+        The references stay on the foot-on-the-ground manifold (:meth:`_rolling_pose`, and
+        ``qd`` from its derivative), so a foot that friction holds sees no position error
+        along the ground, hence no lateral force from the PD; with the standing torque as
+        feed-forward the ground force points straight up. Falls back to a joint-space move
+        to ``goal`` where the path leaves the workspace.
+        """
+        config = self.config
+        l1, l2, r = self.leg.thigh.length_m, self.leg.shank.length_m, self.leg.foot_radius_m
+        _, foot_z = foot_position(start[0], start[1], l1, l2)
+        z0 = -float(foot_z)
+        distance = float(np.max(np.abs(goal - start)))
+        duration = max(config.min_move_time_s, 1.875 * distance / config.move_speed_rad_s)
+        count = max(2, int(math.ceil(duration / config.trajectory_sample_s)) + 1)
+        times = np.linspace(0.0, duration, count)
+        z_start, z_goal = np.array([z0]), np.array([height_m])
+        mass = self.leg.total_mass_kg
+        positions, velocities, torques = [], [], []
+        for t in times:
+            z, z_dot = min_jerk(z_start, z_goal, duration, t)
+            z_ddot = float(min_jerk_acceleration(z_start, z_goal, duration, t)[0])
+            q = self._rolling_pose(start, float(z[0]))
+            if q is None:
+                return self._move(start, goal)
+            jacobian = foot_jacobian(q[0], q[1], l1, l2)
+            rolling = jacobian + np.array([[r, r], [0.0, 0.0]])
+            try:
+                qd = np.linalg.solve(rolling, np.array([0.0, -float(z_dot[0])]))
+            except np.linalg.LinAlgError:
+                return self._move(start, goal)
+            positions.append(q)
+            velocities.append(qd)
+            torque = self._standing_torque(q[None])[0]
+            if config.gravity_support:  # the carriage's acceleration: F_z = M (g + z'')
+                torque = torque - jacobian.T @ np.array([0.0, mass * z_ddot])
+            torques.append(torque)
+        positions_array = np.array(positions)
+        positions_array[0] = start  # the move starts at the setpoint (or pose) it leaves
+        return SetpointTrajectory.from_points(
+            times,
+            positions_array,
+            np.array(velocities),
+            np.array(torques),
+            config.kp_nm_per_rad,
+            config.kd_nm_s_per_rad,
+        )
+
+    # --- phases -------------------------------------------------------------------------
 
     def _set_phase(self, phase: Phase, stamp_s: float, reason: str) -> None:
         if phase == self.phase:
@@ -640,52 +975,49 @@ class JumpController:
         self.last_reason = reason
         self._phase_start_s = float(stamp_s)
         self._still_since_s = None
-        self._contact_count = 0
-        self._free_count = 0
+        if phase == Phase.DAMPING:
+            self._schedule(
+                SetpointTrajectory.damping(self.config.damping_kd_nm_s_per_rad),
+                stamp_s,
+                on_receipt=True,
+            )
+        elif phase == Phase.DISABLED:
+            self._schedule(SetpointTrajectory.zero_torque(), stamp_s, on_receipt=True)
+        elif phase == Phase.LANDING:
+            config = self.config
+            self._schedule(
+                self._hold(config.landing_kp_nm_per_rad, config.landing_kd_nm_s_per_rad),
+                stamp_s,
+                on_receipt=True,
+            )
+        elif phase == Phase.STAND:
+            config = self.config
+            self._schedule(
+                self._hold(config.kp_nm_per_rad, config.kd_nm_s_per_rad),
+                stamp_s,
+                on_receipt=True,
+            )
 
-    def _advance_phase(self, state: LegState, force_z: float | None) -> None:
+    def _advance_phase(self, state: LegState) -> None:
         now = float(state.stamp_s)
         config = self.config
-        elapsed = now - self._phase_start_s
         if self.phase == Phase.CROUCH:
-            assert self._move is not None
-            if (
-                self._move.done(now)
-                and now - (self._move.start_s + self._move.duration_s) >= config.settle_time_s
-            ):
-                self._push_start_s = now
+            if now >= self._push_start_s:
                 self._set_phase(Phase.PUSH_OFF, now, "crouched at the plan's start pose")
-        elif self.phase == Phase.PUSH_OFF:
-            assert self.trajectory is not None
-            t = now - self._push_start_s
-            if force_z is not None and t >= 0.8 * self.trajectory.duration_s:
-                self._free_count = (
-                    self._free_count + 1 if force_z < config.flight_force_threshold_n else 0
-                )
-            if t >= self.trajectory.duration_s:
-                self._take_off(state, "plan's end reached")
-            elif self._free_count >= config.contact_samples:
-                self._take_off(state, f"ground force below {config.flight_force_threshold_n} N")
+        if self.phase == Phase.PUSH_OFF:
+            assert self.plan is not None
+            end = self._push_start_s + self.plan.stance_time_s
+            if now >= end:
+                self._set_phase(Phase.FLIGHT, end, "take-off: the plan's end reached")
         elif self.phase == Phase.FLIGHT:
+            elapsed = now - self._phase_start_s
             if elapsed > config.max_flight_time_s:
                 self.fault(f"no touch-down within {config.max_flight_time_s} s", now)
-                return
-            if elapsed < config.min_flight_time_s:
-                return
-            if force_z is not None:
-                self._contact_count = (
-                    self._contact_count + 1 if force_z > config.touchdown_force_threshold_n else 0
-                )
-                touched = self._contact_count >= config.contact_samples
-                how = f"ground force above {config.touchdown_force_threshold_n} N"
-            else:
-                touched = (
-                    self.foot_height_m(state) < config.touchdown_clearance_m
-                    and state.velocity[0] < 0.0
-                )
-                how = "foot reached the ground (kinematics)"
-            if touched:
-                self._set_phase(Phase.LANDING, now, f"touch-down: {how}")
+            elif elapsed >= config.min_flight_time_s and self.foot_in_contact(state):
+                q = np.asarray(state.position[1:3], dtype=float)
+                target = self._rolling_pose(q, self.leg.stand_height_m)
+                self._stand_target = target if target is not None else self.stand_pose.copy()
+                self._set_phase(Phase.LANDING, now, "touch-down: the foot is on the ground")
         elif self.phase == Phase.LANDING:
             still = bool(
                 np.max(np.abs(state.velocity[1:3])) <= config.stand_velocity_tolerance_rad_s
@@ -694,104 +1026,6 @@ class JumpController:
             if still:
                 self._still_since_s = now if self._still_since_s is None else self._still_since_s
                 if now - self._still_since_s >= config.settle_time_s:
-                    self._move = None
                     self._set_phase(Phase.STAND, now, "settled after landing")
             else:
                 self._still_since_s = None
-
-    def _take_off(self, state: LegState, reason: str) -> None:
-        self._take_off_s = float(state.stamp_s)
-        self._start_move(state, self.landing_pose)
-        assert self._move is not None
-        # Retract fast: the move time is bounded by the flight, not by the slow move speed.
-        self._move.duration_s = 0.08
-        self._set_phase(Phase.FLIGHT, state.stamp_s, f"take-off: {reason}")
-
-    def foot_height_m(self, state: LegState) -> float:
-        """Foot height above the ground from the kinematics: ``z + p_z(q)`` (m)."""
-        _, foot_z = foot_position(
-            state.position[1], state.position[2], self.leg.thigh.length_m, self.leg.shank.length_m
-        )
-        return float(state.position[0] + foot_z)
-
-    def gravity_torque_nm(self, q: FloatArray) -> FloatArray:
-        """Weight torque of the massless leg holding the whole mass: ``-J^T [0, M g]``."""
-        jacobian = foot_jacobian(q[0], q[1], self.leg.thigh.length_m, self.leg.shank.length_m)
-        return -jacobian.T @ np.array([0.0, self.leg.total_mass_kg * GRAVITY_M_S2])
-
-    def _law(self, state: LegState) -> JointLaw:
-        config = self.config
-        now = float(state.stamp_s)
-        q = np.asarray(state.position[1:3], dtype=float)
-        zeros = np.zeros(2)
-        stance_kp, stance_kd = np.array(config.kp_nm_per_rad), np.array(config.kd_nm_s_per_rad)
-        if self.phase == Phase.DISABLED:
-            return JointLaw(
-                q.copy(), np.asarray(state.velocity[1:3], float).copy(), zeros, zeros, zeros
-            )
-        if self.phase == Phase.DAMPING:
-            return JointLaw(
-                q.copy(), zeros, zeros, np.array(config.damping_kd_nm_s_per_rad), zeros
-            )
-        if self.phase in (Phase.IDLE, Phase.CROUCH, Phase.STAND):
-            if self._move is not None:
-                ref, ref_dot = self._move.at(now)
-            else:
-                ref, ref_dot = self.stand_pose.copy(), zeros
-            ff = self.gravity_torque_nm(ref) if config.gravity_support else zeros
-            return JointLaw(ref, ref_dot, stance_kp, stance_kd, ff)
-        if self.phase == Phase.PUSH_OFF:
-            assert self.trajectory is not None
-            sample = self.trajectory.sample(now - self._push_start_s)
-            return JointLaw(
-                sample.position_rad, sample.velocity_rad_s, stance_kp, stance_kd, sample.torque_nm
-            )
-        if self.phase == Phase.FLIGHT:
-            assert self._move is not None
-            ref, ref_dot = self._move.at(now)
-            return JointLaw(
-                ref,
-                ref_dot,
-                np.array(config.flight_kp_nm_per_rad),
-                np.array(config.flight_kd_nm_s_per_rad),
-                zeros,
-            )
-        # LANDING: compliant impedance to the stand pose with the weight's torque.
-        ff = self.gravity_torque_nm(self.stand_pose) if config.gravity_support else zeros
-        return JointLaw(
-            self.stand_pose.copy(),
-            zeros,
-            np.array(config.landing_kp_nm_per_rad),
-            np.array(config.landing_kd_nm_s_per_rad),
-            ff,
-        )
-
-    def _clip(self, torque: FloatArray, qd: FloatArray) -> FloatArray:
-        return np.array(
-            [float(env.clip(torque[i], qd[i])) for i, env in enumerate(self._envelopes)]
-        )
-
-    def _command(
-        self, state: LegState, law: JointLaw, q: FloatArray, qd: FloatArray
-    ) -> StepResult:
-        clamped = np.clip(law.position_rad, self._low, self._high)
-        if np.any(clamped != law.position_rad):
-            self.counters.position_limit_steps += 1
-        law = JointLaw(clamped, law.velocity_rad_s, law.kp, law.kd, law.feedforward_nm)
-        raw = law.torque_nm(q, qd)
-        torque = self._clip(raw, qd)
-        clipped = bool(np.any(np.abs(torque - raw) > 1e-9))
-        if clipped:
-            self.counters.clipped_steps += 1
-        empty = np.zeros(0)
-        if self.config.mode == CommandMode.EFFORT:
-            command = JointCommand(state.stamp_s, ACTUATED, empty, empty, torque)
-        else:
-            bridge_kp = np.array(self.config.bridge_kp_nm_per_rad)
-            bridge_kd = np.array(self.config.bridge_kd_nm_s_per_rad)
-            position = q + law.kp / bridge_kp * (law.position_rad - q)
-            velocity = qd + law.kd / bridge_kd * (law.velocity_rad_s - qd)
-            ff = self._clip(law.feedforward_nm, qd)
-            command = JointCommand(state.stamp_s, ACTUATED, position, velocity, ff)
-        transitions, self._pending = tuple(self._pending), []
-        return StepResult(command, self.phase, torque, law.position_rad, clipped, transitions)

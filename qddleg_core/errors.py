@@ -13,3 +13,7 @@ class ConfigError(ValueError):
         super().__init__(f"{field}: {reason}")
         self.field = field
         self.reason = reason
+
+
+class CommandError(ValueError):
+    """A drive command or setpoint trajectory cannot be applied (shape, order, values)."""

@@ -1,23 +1,23 @@
 """An in-memory :class:`~qddleg_core.backend.LegBackend` for tests that must not need pybullet.
 
 Each actuated joint is a rigid inertia ``I = I_link_about_joint + GR^2 J_rotor`` driven by the
-setpoint law (clipped to the actuator envelope) and integrated with semi-implicit Euler at
-``physics_rate_hz``; the joints are independent (no coupling, no gravity) and stop at their
-position limits. The rail is held at the stand height (``hold_rail``) or falls freely (no
-ground). The wrench is the total weight while the rail is held, else zero.
+setpoint (the bridge's source, asked every step) through the drive law, integrated with
+semi-implicit Euler at ``physics_rate_hz``; the joints are independent (no coupling, no
+gravity) and stop at their position limits. The rail is held at the stand height
+(``hold_rail``) or falls freely (no ground). The wrench is the total weight while the rail is
+held, else zero.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from qddleg_core import GRAVITY_M_S2
-from qddleg_core.backend import ActuatorSetpoint
+from qddleg_core.backend import DriveLaw, SetpointSource
 from qddleg_core.kinematics import inverse_kinematics
 from qddleg_core.leg import LegDescription, LinkSpec
 from qddleg_core.records import HealthStatus, LegState, WrenchSample
@@ -46,9 +46,8 @@ class FakeBackend:
                 _inertia_about_proximal_joint(leg.shank) + knee_rotor,
             ]
         )
-        self._envelopes = [leg.hip_actuator.envelope, leg.knee_actuator.envelope]
+        self.drive = DriveLaw((leg.hip_actuator.envelope, leg.knee_actuator.envelope))
         self._limits = [leg.hip_limits, leg.knee_limits]
-        self._setpoint = ActuatorSetpoint.zero_torque()
         self._steps = 0
         self._remainder_s = 0.0
         self.applied_torque_nm = np.zeros(2)
@@ -64,23 +63,22 @@ class FakeBackend:
         )
         self.position = np.array([self.leg.stand_height_m, q_hip, q_knee])
         self.velocity = np.zeros(3)
-        self._setpoint = ActuatorSetpoint.zero_torque()
         self.applied_torque_nm = np.zeros(2)
+        self.requested_torque_nm = np.zeros(2)
 
-    def write(self, setpoint: ActuatorSetpoint) -> None:
-        """Apply ``setpoint`` from the next step on."""
-        self._setpoint = setpoint
-
-    def advance(self, duration_s: float) -> None:
-        """Integrate ``duration_s`` (whole physics steps; the remainder carries over)."""
+    def advance(self, duration_s: float, source: SetpointSource) -> None:
+        """Integrate ``duration_s`` (whole physics steps; the remainder carries over), asking
+        ``source`` for the setpoint every step and applying it through the drive law."""
         total = duration_s + self._remainder_s
         steps = int(math.floor(total / self.dt_s + 1e-9))
         self._remainder_s = total - steps * self.dt_s
         for _ in range(steps):
             q = self.position[1:]
             qd = self.velocity[1:]
-            tau = self._setpoint.torque_nm(q, qd)
-            tau = np.array([env.clip(t, v) for env, t, v in zip(self._envelopes, tau, qd)])
+            setpoint = source.setpoint_at(self.now_s())
+            requested, applied = self.drive.torques_nm(setpoint, q.tolist(), qd.tolist())
+            tau = np.array(applied)
+            self.requested_torque_nm = np.array(requested)
             self.applied_torque_nm = tau
             self.velocity[1:] += tau / self.inertia_kg_m2 * self.dt_s
             self.position[1:] += self.velocity[1:] * self.dt_s
@@ -114,7 +112,7 @@ class FakeBackend:
                 "qddleg backend: fake",
                 HealthStatus.OK,
                 "in-memory joints",
-                (("steps", str(self._steps)), ("wall_time", f"{time.time():.3f}")),
+                (("steps", str(self._steps)), ("sim_time_s", f"{self.now_s():.4f}")),
             )
         ]
 

@@ -1,10 +1,9 @@
 """Jump metrics from the ground-reaction force and the joint states, live or from a bag.
 
-Contact detection (vertical ground force ``F_z`` on the foot, frame ``ground``, z up) uses a
-threshold with hysteresis: the foot is *in contact* once ``F_z`` rises above
-``contact_on_n`` and *in flight* once it falls below ``contact_off_n`` (< ``contact_on_n``),
-so sensor noise around one threshold cannot chatter between phases. Event times are the
-linear interpolation of the threshold crossing between the two samples around it. A flight
+Contact detection is the project's one detector, :class:`qddleg_core.contact.ContactDetector`
+(vertical ground force ``F_z`` on the foot, frame ``ground``, z up; hysteresis between
+``contact_on_n`` and ``contact_off_n``, ``contact_samples`` consecutive samples, event times
+interpolated at the threshold crossing), the same the controller's phases use. A flight
 shorter than ``min_flight_s`` (a bounce of the force signal, not a jump) is merged back into
 the stance.
 
@@ -28,45 +27,22 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from qddleg_core import GRAVITY_M_S2
-from qddleg_core.errors import ConfigError
+from qddleg_core.contact import ContactConfig, ContactDetector, crossing_time
 from qddleg_core.plan import JumpPlan
 
-
-@dataclass(frozen=True)
-class ContactConfig:
-    """Thresholds of the contact detector.
-
-    Defaults are sized for the test stand of ``config/leg.yaml`` (0.66 kg moving mass,
-    standing weight about 6.5 N): contact on at 2 N, off at 1 N, push-off above 10 N
-    (about 1.5 x the standing weight).
-
-    Attributes:
-        contact_on_n: ``F_z`` above which the foot is in contact (N).
-        contact_off_n: ``F_z`` below which the foot is in flight (N), < ``contact_on_n``.
-        push_on_n: ``F_z`` whose last upward crossing marks the start of push-off (N).
-        min_flight_s: Shorter flights are merged into the stance (s).
-    """
-
-    contact_on_n: float = 2.0
-    contact_off_n: float = 1.0
-    push_on_n: float = 10.0
-    min_flight_s: float = 0.01
-
-    def __post_init__(self) -> None:
-        for name in ("contact_on_n", "contact_off_n", "push_on_n", "min_flight_s"):
-            if not math.isfinite(getattr(self, name)):
-                raise ConfigError(name, "must be finite")
-        if self.contact_off_n >= self.contact_on_n:
-            raise ConfigError("contact_off_n", "must be below contact_on_n (hysteresis)")
-        if self.push_on_n < self.contact_on_n:
-            raise ConfigError("push_on_n", "must be at least contact_on_n")
-        if self.min_flight_s < 0.0:
-            raise ConfigError("min_flight_s", "must be >= 0")
+__all__ = [
+    "ContactConfig",
+    "JumpMetrics",
+    "JumpTracker",
+    "PlanTargets",
+    "analyse",
+    "phases",
+]
 
 
 @dataclass(frozen=True)
@@ -191,38 +167,44 @@ class JumpMetrics:
         return values
 
 
-def _crossing(t0: float, f0: float, t1: float, f1: float, level: float) -> float:
-    """Time where the segment (t0, f0)-(t1, f1) crosses ``level`` (linear interpolation)."""
-    if f1 == f0:
-        return t1
-    fraction = min(max((level - f0) / (f1 - f0), 0.0), 1.0)
-    return t0 + fraction * (t1 - t0)
-
-
-@dataclass
-class _Push:
-    start_s: float
-    impulse_n_s: float = 0.0
-    peak_n: float = float("-inf")
-
-
-@dataclass
 class JumpTracker:
     """Streaming jump detector: feed wrench and joint-state samples, get one result per jump.
 
     Samples of each stream must arrive in time order; the two streams are independent.
+
+    Args:
+        config: Contact thresholds (the shared detector's) and the push-off threshold.
+        history_s: Joint-state history kept (s).
+        stance_samples: Force samples of the current stance kept for the push-off figures
+            (the push-off's start is searched among them).
     """
 
-    config: ContactConfig = field(default_factory=ContactConfig)
-    history_s: float = 2.0
-    in_contact: bool | None = None
-    plan: PlanTargets | None = None
-    jumps: list[JumpMetrics] = field(default_factory=list)
-    _last: tuple[float, float] | None = None
-    _push: _Push | None = None
-    _contact_start_s: float = float("nan")
-    _takeoff: tuple[float, _Push] | None = None
-    _states: deque[tuple[float, float, float]] = field(default_factory=deque)
+    def __init__(
+        self,
+        config: ContactConfig | None = None,
+        history_s: float = 2.0,
+        stance_samples: int = 20000,
+    ) -> None:
+        self.config = config or ContactConfig()
+        self.history_s = history_s
+        self.plan: PlanTargets | None = None
+        self.jumps: list[JumpMetrics] = []
+        self.detector = ContactDetector(self.config)
+        self._stance: deque[tuple[float, float]] = deque(maxlen=stance_samples)
+        self._takeoff: tuple[float, float, float, float] | None = None
+        self._states: deque[tuple[float, float, float]] = deque()
+        self._last_s: float | None = None
+        self._bounces: list[tuple[float, float]] = []
+
+    def reconfigure(self, config: ContactConfig) -> None:
+        """New thresholds from the next sample on (the contact state is kept)."""
+        self.config = config
+        self.detector.config = config
+
+    @property
+    def in_contact(self) -> bool | None:
+        """The detector's contact state (None before the first sample)."""
+        return self.detector.in_contact
 
     def set_plan(self, plan: JumpPlan | PlanTargets | None) -> None:
         """Plan the next jumps are compared with."""
@@ -243,52 +225,65 @@ class JumpTracker:
         """Add a vertical-force sample; returns the metrics when it completes a jump."""
         if not math.isfinite(force_z_n) or not math.isfinite(stamp_s):
             return None
-        cfg = self.config
-        last = self._last
-        if last is not None and stamp_s <= last[0]:
+        if self._last_s is not None and stamp_s <= self._last_s:
             return None  # out of order or repeated: ignored
-        self._last = (stamp_s, force_z_n)
-        if last is None:
-            self.in_contact = force_z_n > cfg.contact_off_n
-            if self.in_contact:
-                self._contact_start_s = stamp_s
-                self._push = _Push(stamp_s)
+        self._last_s = stamp_s
+        was_in_contact = self.detector.in_contact
+        event = self.detector.update(stamp_s, force_z_n)
+        if was_in_contact is not False or self.detector.in_contact:
+            self._stance.append((stamp_s, force_z_n))
+        if event is None:
             return None
-        t0, f0 = last
-        result = None
-        if self.in_contact:
-            push = self._push or _Push(self._contact_start_s)
-            if f0 < cfg.push_on_n <= force_z_n:
-                crossing = _crossing(t0, f0, stamp_s, force_z_n, cfg.push_on_n)
-                push = _Push(crossing)
-                push.impulse_n_s = 0.5 * (cfg.push_on_n + force_z_n) * (stamp_s - crossing)
-                push.peak_n = force_z_n
-            elif force_z_n < cfg.contact_off_n:
-                crossing = _crossing(t0, f0, stamp_s, force_z_n, cfg.contact_off_n)
-                push.impulse_n_s += 0.5 * (f0 + cfg.contact_off_n) * (crossing - t0)
-                self.in_contact = False
-                self._takeoff = (crossing, push)
-            else:
-                push.impulse_n_s += 0.5 * (f0 + force_z_n) * (stamp_s - t0)
-                push.peak_n = max(push.peak_n, force_z_n, f0)
-            self._push = push
-        elif force_z_n > cfg.contact_on_n:
-            touchdown = _crossing(t0, f0, stamp_s, force_z_n, cfg.contact_on_n)
-            self.in_contact = True
-            if self._takeoff is not None:
-                takeoff_s, push = self._takeoff
-                if touchdown - takeoff_s < cfg.min_flight_s:
-                    self._push = push  # a bounce: carry on with the same stance
-                    self._takeoff = None
-                    return None
-                result = self._finish(takeoff_s, push, touchdown)
-                self._takeoff = None
-            self._contact_start_s = touchdown
-            impulse = 0.5 * (cfg.contact_on_n + force_z_n) * (stamp_s - touchdown)
-            self._push = _Push(touchdown, impulse, force_z_n)
+        if event.kind == "take_off":
+            self._takeoff = (event.time_s, *self._push_figures(event.time_s))
+            return None
+        takeoff = self._takeoff
+        self._takeoff = None
+        if takeoff is not None and event.time_s - takeoff[0] < self.config.min_flight_s:
+            self._bounces.append((takeoff[0], event.time_s))
+            return None  # a bounce: the stance goes on (its samples were kept)
+        result = self._finish(takeoff, event.time_s) if takeoff is not None else None
+        self._stance.clear()
+        self._bounces.clear()
+        self._stance.append((event.time_s, self.config.contact_on_n))
+        self._stance.append((stamp_s, force_z_n))
         return result
 
-    def _finish(self, takeoff_s: float, push: _Push, touchdown_s: float) -> JumpMetrics:
+    def _push_figures(self, takeoff_s: float) -> tuple[float, float, float]:
+        """``(push start, peak force, impulse)`` of the stance up to the take-off crossing.
+
+        Push-off starts at the last upward crossing of ``push_on_n`` before the take-off (the
+        stance's first sample if there is none); the impulse is the trapezoidal integral of
+        ``F_z`` from there to the take-off crossing (where ``F_z`` is ``contact_off_n``). The
+        force's recovery after a merged bounce is not a new push-off.
+        """
+        samples = np.array(self._stance) if self._stance else np.zeros((0, 2))
+        samples = samples[samples[:, 0] < takeoff_s]
+        if len(samples) == 0:
+            return takeoff_s, math.nan, 0.0
+        level = self.config.push_on_n
+        t, f = samples[:, 0], samples[:, 1]
+        upward = [
+            k
+            for k in np.nonzero((f[:-1] < level) & (f[1:] >= level))[0]
+            if not any(t[k] <= end and t[k + 1] >= begin for begin, end in self._bounces)
+        ]
+        if upward:
+            k = int(upward[-1])
+            start_s = crossing_time(t[k], f[k], t[k + 1], f[k + 1], level)
+            times = np.concatenate([[start_s], t[k + 1:], [takeoff_s]])
+            values = np.concatenate([[level], f[k + 1:], [self.config.contact_off_n]])
+        else:
+            start_s = float(t[0])
+            times = np.concatenate([t, [takeoff_s]])
+            values = np.concatenate([f, [self.config.contact_off_n]])
+        peak = float(np.max(values[:-1]))
+        return float(start_s), peak, float(np.trapezoid(values, times))
+
+    def _finish(
+        self, takeoff: tuple[float, float, float, float], touchdown_s: float
+    ) -> JumpMetrics:
+        takeoff_s, push_start_s, peak_n, impulse_n_s = takeoff
         flight = touchdown_s - takeoff_s
         rise = GRAVITY_M_S2 * flight**2 / 8.0
         states = np.array(self._states) if self._states else np.zeros((0, 3))
@@ -301,13 +296,13 @@ class JumpTracker:
         apex = float(np.max(in_flight[:, 1])) if len(in_flight) else float("nan")
         metrics = JumpMetrics(
             index=len(self.jumps),
-            push_start_s=push.start_s,
+            push_start_s=push_start_s,
             takeoff_s=takeoff_s,
             touchdown_s=touchdown_s,
-            stance_time_s=takeoff_s - push.start_s,
+            stance_time_s=takeoff_s - push_start_s,
             flight_time_s=flight,
-            peak_force_n=push.peak_n,
-            impulse_n_s=push.impulse_n_s,
+            peak_force_n=peak_n,
+            impulse_n_s=impulse_n_s,
             takeoff_height_m=height,
             takeoff_speed_m_s=speed,
             apex_rise_from_flight_m=rise,
@@ -324,19 +319,16 @@ def phases(
     force_z_n: Sequence[float] | np.ndarray,
     config: ContactConfig | None = None,
 ) -> np.ndarray:
-    """Contact flag per force sample (True in contact) with the detector's hysteresis."""
-    cfg = config or ContactConfig()
+    """Contact flag per force sample (True in contact) from the shared detector.
+
+    A sample's flag is the detector's state after it (a change shows from the sample that
+    confirms it, ``contact_samples`` samples after the crossing).
+    """
+    detector = ContactDetector(config or ContactConfig())
     flags = np.zeros(len(force_z_n), dtype=bool)
-    state = None
-    for k, value in enumerate(force_z_n):
-        if state is None:
-            state = bool(value > cfg.contact_off_n)
-        elif state and value < cfg.contact_off_n:
-            state = False
-        elif not state and value > cfg.contact_on_n:
-            state = True
-        flags[k] = state
-    del time_s
+    for k, (t, value) in enumerate(zip(time_s, force_z_n)):
+        detector.update(float(t), float(value))
+        flags[k] = bool(detector.in_contact)
     return flags
 
 

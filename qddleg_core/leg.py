@@ -7,15 +7,20 @@ Motor presets live in ``config/motors.yaml``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
+from numpy.typing import NDArray
 
+from qddleg_core import GRAVITY_M_S2
 from qddleg_core.actuator import JointActuator, MotorSpec
 from qddleg_core.errors import ConfigError
+from qddleg_core.kinematics import foot_jacobian
 from qddleg_core.validation import (
     require_finite,
     require_keys,
@@ -23,6 +28,8 @@ from qddleg_core.validation import (
     require_ordered,
     require_positive,
 )
+
+FloatArray = NDArray[np.float64]
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
 """The source tree's config directory (installed copies live in share/qddleg_ros/config)."""
@@ -119,6 +126,43 @@ class LegDescription:
         if joint == "knee":
             return self.knee_limits
         raise KeyError(joint)
+
+    def standing_torque_nm(self, q_hip_rad: float, q_knee_rad: float) -> FloatArray:
+        """Joint torques (hip, knee) that hold the leg still at ``q`` with the foot on the
+        ground and no lateral ground force.
+
+        Static equilibrium of the links with the carriage on its rail: the ground carries the
+        whole weight, ``F_grf = [0, M g]`` with ``M`` :attr:`total_mass_kg` (the rail takes no
+        vertical force), and the links' own weight adds ``dV/dq`` (``V`` their potential
+        energy)::
+
+            tau = dV/dq - J(q)^T [0, M g]
+
+        Without the ``dV/dq`` term (the massless-leg torque) the joint PD errors make up the
+        links' weight and push the foot sideways.
+        """
+        g = GRAVITY_M_S2
+        l1 = self.thigh.length_m
+        c1 = self.thigh.com_fraction * l1
+        c2 = self.shank.com_fraction * self.shank.length_m
+        m1, m2 = self.thigh.mass_kg, self.shank.mass_kg
+        cos1, cos12 = math.cos(q_hip_rad), math.cos(q_hip_rad + q_knee_rad)
+        potential_gradient = np.array(
+            [g * (m1 * c1 * cos1 + m2 * (l1 * cos1 + c2 * cos12)), g * m2 * c2 * cos12]
+        )
+        jacobian = foot_jacobian(q_hip_rad, q_knee_rad, l1, self.shank.length_m)
+        result: FloatArray = potential_gradient - jacobian.T @ np.array(
+            [0.0, self.total_mass_kg * g]
+        )
+        return result
+
+
+def resolve_leg_path(value: str) -> Path:
+    """A leg description path: '' -> config/leg.yaml; a bare name -> config/<name>."""
+    if not value:
+        return config_path("leg.yaml")
+    path = Path(value)
+    return path if path.exists() or path.is_absolute() else config_path(value)
 
 
 def load_motor_presets(path: Path | None = None) -> dict[str, MotorSpec]:

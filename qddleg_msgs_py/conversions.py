@@ -1,5 +1,17 @@
 """Conversions between qddleg_core records and standard ROS messages.
 
+JointTrajectory layout of a :class:`~qddleg_core.trajectory.SetpointTrajectory` (the drive
+command, ``/qddleg/joint_trajectory``): ``header.stamp`` is the start time on the bridge's
+clock (the zero stamp: start on receipt, as joint_trajectory_controller reads it);
+``joint_names = ["hip", "knee", "hip/kp", "knee/kp", "hip/kd", "knee/kd"]`` -- the actuated
+joints, then their stiffness and damping channels named as ros2_control names command
+interfaces (``<joint>/<interface>``); each point carries ``positions = [q_hip, q_knee, kp_hip,
+kp_knee, kd_hip, kd_knee]`` (the gains ride in the positions array, constant from this point to
+the next), ``velocities = [qd_hip, qd_knee, 0, 0, 0, 0]``, ``effort = [tau_ff_hip, tau_ff_knee,
+0, 0, 0, 0]`` and ``time_from_start``. An effort-only trajectory may leave the gain channels
+and ``positions`` out. The controller's heartbeat (``/qddleg/controller_heartbeat``) is a
+``std_msgs/Header`` whose stamp is the newest joint-state stamp it has processed.
+
 JointTrajectory layout of a :class:`~qddleg_core.plan.JumpPlan` (``/qddleg/jump_plan``):
 ``joint_names = ["rail", "hip", "knee"]``; each point carries ``positions = [z, q_hip, q_knee]``,
 ``velocities = [z_dot, q_hip_dot, q_knee_dot]``, ``effort = [F_z, tau_hip, tau_knee]`` and
@@ -17,11 +29,14 @@ from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from qddleg_core import JOINT_NAMES
+from qddleg_core import ACTUATED_JOINT_NAMES, JOINT_NAMES
+from qddleg_core.errors import CommandError
 from qddleg_core.plan import JumpPlan
-from qddleg_core.records import HealthStatus, JointCommand, LegState, WrenchSample
+from qddleg_core.records import HealthStatus, LegState, WrenchSample
+from qddleg_core.trajectory import SetpointTrajectory
 
 
 class MessageError(ValueError):
@@ -95,49 +110,145 @@ def leg_state_from_msg(msg: JointState) -> LegState:
     return LegState(time_from_msg(msg.header.stamp), arrays[0], arrays[1], effort)
 
 
-# --- joint commands ------------------------------------------------------------------------
+# --- drive setpoint trajectories -----------------------------------------------------------
+
+GAIN_INTERFACES: tuple[str, str] = ("kp", "kd")
+"""The gain channels of a setpoint trajectory: ``<joint>/kp``, ``<joint>/kd``."""
 
 
-def joint_command_to_msg(command: JointCommand) -> JointState:
-    """JointCommand to sensor_msgs/JointState (effort = feed-forward torque)."""
-    msg = JointState()
-    msg.header.stamp = time_to_msg(command.stamp_s)
-    msg.name = list(command.names)
-    msg.position = [float(v) for v in command.position]
-    msg.velocity = [float(v) for v in command.velocity]
-    msg.effort = [float(v) for v in command.effort]
+def gain_channel(joint: str, gain: str) -> str:
+    """The joint_names entry carrying ``gain`` (``kp`` | ``kd``) of ``joint``: ``hip/kp``."""
+    return f"{joint}/{gain}"
+
+
+def setpoint_trajectory_to_msg(trajectory: SetpointTrajectory) -> JointTrajectory:
+    """SetpointTrajectory to trajectory_msgs/JointTrajectory (layout in the module docstring).
+
+    A NaN start goes out as the zero stamp ("start on receipt").
+    """
+    msg = JointTrajectory()
+    if not math.isnan(trajectory.start_s):
+        msg.header.stamp = time_to_msg(trajectory.start_s)
+    joints = list(ACTUATED_JOINT_NAMES)
+    carries_positions = trajectory.has_position or bool(
+        np.any(trajectory.kp_nm_per_rad > 0.0) or np.any(trajectory.kd_nm_s_per_rad > 0.0)
+    )
+    channels = (
+        [gain_channel(j, g) for g in GAIN_INTERFACES for j in joints] if carries_positions else []
+    )
+    msg.joint_names = joints + channels
+    padding = [0.0] * len(channels)
+    for k in range(trajectory.point_count):
+        point = JointTrajectoryPoint()
+        if carries_positions:
+            point.positions = (
+                [float(v) for v in trajectory.position_rad[k]]
+                + [float(v) for v in trajectory.kp_nm_per_rad[k]]
+                + [float(v) for v in trajectory.kd_nm_s_per_rad[k]]
+            )
+        if trajectory.has_velocity:
+            point.velocities = [float(v) for v in trajectory.velocity_rad_s[k]] + padding
+        point.effort = [float(v) for v in trajectory.feedforward_nm[k]] + padding
+        point.time_from_start = duration_to_msg(float(trajectory.time_from_start_s[k]))
+        msg.points.append(point)
     return msg
 
 
-def joint_command_from_msg(
-    msg: JointState, allowed: Sequence[str] = ("hip", "knee")
-) -> JointCommand:
-    """sensor_msgs/JointState to a validated JointCommand.
+def setpoint_trajectory_from_msg(msg: JointTrajectory) -> SetpointTrajectory:
+    """trajectory_msgs/JointTrajectory to a validated SetpointTrajectory.
+
+    ``joint_names`` holds actuated joints (a subset of hip, knee; a joint left out gets zero
+    torque) and, for named joints, gain channels ``<joint>/kp`` and ``<joint>/kd`` whose
+    values ride in ``positions`` (a missing channel is a gain of 0). ``positions``,
+    ``velocities`` and ``effort`` are each empty or one value per name, the same in every
+    point; ``accelerations`` are ignored.
 
     Raises:
-        MessageError: unknown or repeated joint names, array lengths that do not match the
-            names (position/velocity may be empty), or NaN/Inf values.
+        MessageError: unknown or repeated names, a gain channel of a joint not named, gain
+            channels without positions, ragged points, non-finite values, times that do not
+            increase, gains out of range.
     """
-    names = tuple(msg.name)
-    if not names:
-        raise MessageError("command names no joint")
-    unknown = [name for name in names if name not in allowed]
-    if unknown:
-        raise MessageError(f"unknown joint name(s) {unknown}; allowed {list(allowed)}")
+    names = list(msg.joint_names)
     if len(set(names)) != len(names):
-        raise MessageError("repeated joint name in command")
-    if len(msg.effort) != len(names):
-        raise MessageError(f"effort has {len(msg.effort)} values for {len(names)} names")
-    for label, values in (("position", msg.position), ("velocity", msg.velocity)):
-        if len(values) not in (0, len(names)):
-            raise MessageError(f"{label} has {len(values)} values for {len(names)} names")
-    position = np.array(msg.position, dtype=float)
-    velocity = np.array(msg.velocity, dtype=float)
-    effort = np.array(msg.effort, dtype=float)
-    for label, values in (("position", position), ("velocity", velocity), ("effort", effort)):
-        if not np.all(np.isfinite(values)):
-            raise MessageError(f"{label} holds a non-finite value")
-    return JointCommand(time_from_msg(msg.header.stamp), names, position, velocity, effort)
+        raise MessageError("repeated name in joint_names")
+    joints = [name for name in names if name in ACTUATED_JOINT_NAMES]
+    if not joints:
+        raise MessageError(f"trajectory names no actuated joint {list(ACTUATED_JOINT_NAMES)}")
+    channels = {}
+    for name in names:
+        if name in ACTUATED_JOINT_NAMES:
+            continue
+        joint, _, gain = name.partition("/")
+        if gain not in GAIN_INTERFACES or joint not in ACTUATED_JOINT_NAMES:
+            raise MessageError(
+                f"unknown name {name!r} in joint_names; allowed {list(ACTUATED_JOINT_NAMES)} "
+                f"and gain channels like {gain_channel('hip', 'kp')!r}"
+            )
+        if joint not in joints:
+            raise MessageError(f"gain channel {name!r} of a joint the trajectory does not name")
+        channels[(joint, gain)] = names.index(name)
+    if not msg.points:
+        raise MessageError("trajectory has no points")
+    width = len(names)
+    present = {}
+    for label in ("positions", "velocities", "effort"):
+        lengths = {len(getattr(point, label)) for point in msg.points}
+        if len(lengths) != 1 or lengths.pop() not in (0, width):
+            raise MessageError(
+                f"every point's {label} must be empty or hold {width} values (one per name)"
+            )
+        present[label] = len(getattr(msg.points[0], label)) == width
+    if channels and not present["positions"]:
+        raise MessageError("gain channels ride in positions: the points need positions")
+    count = len(msg.points)
+    table = {key: np.zeros((count, 2)) for key in ("q", "qd", "ff", "kp", "kd")}
+    times = np.zeros(count)
+    for k, point in enumerate(msg.points):
+        times[k] = duration_from_msg(point.time_from_start)
+        positions, velocities, effort = point.positions, point.velocities, point.effort
+        for name in names:
+            i = names.index(name)
+            values = [
+                float(array[i]) for array in (positions, velocities, effort) if len(array)
+            ]
+            if not all(math.isfinite(v) for v in values):
+                raise MessageError(f"point {k} holds a non-finite value for {name!r}")
+        for joint in joints:
+            j = ACTUATED_JOINT_NAMES.index(joint)
+            i = names.index(joint)
+            if present["positions"]:
+                table["q"][k, j] = positions[i]
+            if present["velocities"]:
+                table["qd"][k, j] = velocities[i]
+            if present["effort"]:
+                table["ff"][k, j] = effort[i]
+            for gain in GAIN_INTERFACES:
+                if (joint, gain) in channels:
+                    table[gain][k, j] = positions[channels[(joint, gain)]]
+    stamp = msg.header.stamp
+    start = math.nan if stamp.sec == 0 and stamp.nanosec == 0 else time_from_msg(stamp)
+    try:
+        return SetpointTrajectory(
+            start,
+            times,
+            table["q"],
+            table["qd"],
+            table["ff"],
+            table["kp"],
+            table["kd"],
+            has_position=present["positions"],
+            has_velocity=present["velocities"],
+        )
+    except CommandError as error:
+        raise MessageError(str(error)) from None
+
+
+def heartbeat_to_msg(stamp_s: float, source: str = "") -> Header:
+    """The controller's heartbeat: the newest joint-state stamp it has processed."""
+    msg = Header()
+    msg.stamp = time_to_msg(stamp_s)
+    msg.frame_id = source
+    return msg
 
 
 # --- wrench --------------------------------------------------------------------------------

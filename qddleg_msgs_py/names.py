@@ -4,7 +4,10 @@ from qddleg_core import ACTUATED_JOINT_NAMES, JOINT_NAMES
 
 JOINT_STATES_TOPIC = "/joint_states"
 WRENCH_TOPIC = "/qddleg/wrench"
-JOINT_COMMAND_TOPIC = "/qddleg/joint_command"
+JOINT_TRAJECTORY_TOPIC = "/qddleg/joint_trajectory"
+"""The drive command: trajectory_msgs/JointTrajectory of setpoints with gains (conversions)."""
+CONTROLLER_HEARTBEAT_TOPIC = "/qddleg/controller_heartbeat"
+"""std_msgs/Header: the controller is alive and has processed the joint state of this stamp."""
 JUMP_PLAN_TOPIC = "/qddleg/jump_plan"
 CONTROLLER_STATE_TOPIC = "/qddleg/controller_state"
 JUMP_METRICS_TOPIC = "/qddleg/jump_metrics"
@@ -28,7 +31,8 @@ __all__ = [
     "JOINT_NAMES",
     "JOINT_STATES_TOPIC",
     "WRENCH_TOPIC",
-    "JOINT_COMMAND_TOPIC",
+    "JOINT_TRAJECTORY_TOPIC",
+    "CONTROLLER_HEARTBEAT_TOPIC",
     "JUMP_PLAN_TOPIC",
     "CONTROLLER_STATE_TOPIC",
     "JUMP_METRICS_TOPIC",

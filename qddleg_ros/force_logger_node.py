@@ -32,6 +32,7 @@ from rosbags.interfaces import (
     QosTime,
 )
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -52,7 +53,8 @@ from qddleg_ros.node_support import ParameterSpec, declare_parameters, run_node
 DEFAULT_TOPICS = [
     names.WRENCH_TOPIC,
     names.JOINT_STATES_TOPIC,
-    names.JOINT_COMMAND_TOPIC,
+    names.JOINT_TRAJECTORY_TOPIC,
+    names.CONTROLLER_HEARTBEAT_TOPIC,
     names.JUMP_PLAN_TOPIC,
     names.CONTROLLER_STATE_TOPIC,
     names.DIAGNOSTICS_TOPIC,
@@ -61,7 +63,8 @@ DEFAULT_TOPICS = [
 CONTRACT_TYPES: dict[str, tuple[type, QoSProfile]] = {
     names.WRENCH_TOPIC: (WrenchStamped, qos.STATE_QOS),
     names.JOINT_STATES_TOPIC: (JointState, qos.STATE_QOS),
-    names.JOINT_COMMAND_TOPIC: (JointState, qos.COMMAND_QOS),
+    names.JOINT_TRAJECTORY_TOPIC: (JointTrajectory, qos.COMMAND_QOS),
+    names.CONTROLLER_HEARTBEAT_TOPIC: (Header, qos.COMMAND_QOS),
     names.JUMP_PLAN_TOPIC: (JointTrajectory, qos.PLAN_QOS),
     names.DIAGNOSTICS_TOPIC: (DiagnosticArray, qos.STATUS_QOS),
 }
@@ -126,28 +129,35 @@ PARAMETERS = [
     ),
     ParameterSpec(
         "contact_on_n",
-        2.0,
+        ContactConfig.contact_on_n,
         "F_z above which the foot is in contact (N)",
         minimum=-1e4,
         maximum=1e5,
     ),
     ParameterSpec(
         "contact_off_n",
-        1.0,
+        ContactConfig.contact_off_n,
         "F_z below which the foot is in flight (N)",
         minimum=-1e4,
         maximum=1e5,
     ),
     ParameterSpec(
+        "contact_samples",
+        ContactConfig.contact_samples,
+        "consecutive samples a contact change needs (the controller's detector's)",
+        minimum=1,
+        maximum=100,
+    ),
+    ParameterSpec(
         "push_on_n",
-        10.0,
+        ContactConfig.push_on_n,
         "F_z whose last rise before take-off starts push-off (N)",
         minimum=-1e4,
         maximum=1e5,
     ),
     ParameterSpec(
         "min_flight_s",
-        0.01,
+        ContactConfig.min_flight_s,
         "shorter flights are merged into the stance (s)",
         minimum=0.0,
         maximum=10.0,
@@ -161,6 +171,7 @@ def _contact_config(values: dict[str, Any]) -> ContactConfig:
         contact_off_n=float(values["contact_off_n"]),
         push_on_n=float(values["push_on_n"]),
         min_flight_s=float(values["min_flight_s"]),
+        contact_samples=int(values["contact_samples"]),
     )
 
 
@@ -252,7 +263,7 @@ class ForceLoggerNode(Node):
         for parameter in parameters:
             if parameter.name in self.values:
                 self.values[parameter.name] = parameter.value
-        self.tracker.config = _contact_config(self.values)
+        self.tracker.reconfigure(_contact_config(self.values))
 
     def _recorder_factory(self) -> BagRecorder:
         self.recorder = BagRecorder(
@@ -340,8 +351,8 @@ class ForceLoggerNode(Node):
         recorder_write = self._write
         if topic == names.WRENCH_TOPIC and msgtype == "geometry_msgs/msg/WrenchStamped":
 
-            def on_wrench(data: bytes, info: dict[str, Any]) -> None:
-                recorder_write(topic, data, info)
+            def on_wrench(data: bytes) -> None:
+                recorder_write(topic, data)
                 fields = wrench_stamped_fields(data)
                 if fields is not None:
                     stamp_s, force_z = fields[0], fields[1][2]
@@ -355,8 +366,8 @@ class ForceLoggerNode(Node):
             return on_wrench
         if topic == names.JOINT_STATES_TOPIC and msgtype == "sensor_msgs/msg/JointState":
 
-            def on_state(data: bytes, info: dict[str, Any]) -> None:
-                recorder_write(topic, data, info)
+            def on_state(data: bytes) -> None:
+                recorder_write(topic, data)
                 fields = joint_state_joint(data, "rail")
                 if fields is None:  # rail missing, short arrays, or not plain CDR
                     msg = deserialize_message(data, JointState)
@@ -375,8 +386,8 @@ class ForceLoggerNode(Node):
             return on_state
         if topic == names.JUMP_PLAN_TOPIC and msgtype == "trajectory_msgs/msg/JointTrajectory":
 
-            def on_plan(data: bytes, info: dict[str, Any]) -> None:
-                recorder_write(topic, data, info)
+            def on_plan(data: bytes) -> None:
+                recorder_write(topic, data)
                 try:
                     plan = jump_plan_from_msg(deserialize_message(data, JointTrajectory))
                 except MessageError as error:
@@ -391,16 +402,17 @@ class ForceLoggerNode(Node):
 
             return on_plan
 
-        def on_message(data: bytes, info: dict[str, Any]) -> None:
-            recorder_write(topic, data, info)
+        def on_message(data: bytes) -> None:
+            recorder_write(topic, data)
 
         return on_message
 
-    def _write(self, topic: str, data: bytes, info: dict[str, Any]) -> None:
+    def _write(self, topic: str, data: bytes) -> None:
         recorder = self.recorder
         if recorder is not None and recorder.recording:
-            stamp = info.get("received_timestamp") or time.time_ns()
-            recorder.write(topic, int(stamp), data)
+            # the log time is the wall clock at the callback, as rosbag2's recorder takes it
+            # (the EventsExecutor passes no message info)
+            recorder.write(topic, time.time_ns(), data)
 
     # --- recording control --------------------------------------------------------------
 
@@ -536,9 +548,13 @@ class ForceLoggerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point (``qddleg force-logger`` / ``ros2 run qddleg_ros force_logger``)."""
-    # SingleThreadedExecutor: rclpy's EventsExecutor (faster dispatch) fails with
-    # "SystemError: null argument to internal routine" on raw subscriptions with these wheels.
-    return run_node(ForceLoggerNode, args)
+    # rclpy's EventsExecutor: about 40 % of a core less than the SingleThreadedExecutor for the
+    # 2 kHz of state and wrench messages (bench/bench_cpu.py). It cannot pass message info to
+    # a callback ("SystemError: null argument to internal routine" with two-argument raw
+    # callbacks), so the callbacks take the bytes only.
+    from rclpy.experimental import EventsExecutor
+
+    return run_node(ForceLoggerNode, args, executor_factory=EventsExecutor, spin_timeout_s=0.1)
 
 
 if __name__ == "__main__":

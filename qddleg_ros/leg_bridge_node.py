@@ -10,20 +10,34 @@ Topics and services:
   effort = applied torque, rail effort 0) and ``/qddleg/wrench`` (geometry_msgs/WrenchStamped,
   frame ``ground``: the force the ground applies to the foot, x forward, z up; standing still
   force.z = weight; torque about the ground point below the rail) at ``publish_rate_hz``;
-  ``/clock`` (rosgraph_msgs/Clock) when the backend simulates time; ``/diagnostics`` at 1 Hz;
-* subscribes ``/qddleg/joint_command`` (sensor_msgs/JointState: hip/knee names, position and
-  velocity setpoints, effort = feed-forward torque);
-* serves ``/qddleg/reset`` (std_srvs/Trigger): start pose, zero torque until the next command;
-  ``/qddleg/tare`` (std_srvs/Trigger): bias the force/torque sensor with the leg unloaded
-  (backends with a real sensor; others refuse with a reason).
+  ``/clock`` (rosgraph_msgs/Clock) in lockstep timing of a simulating backend;
+  ``/diagnostics`` at 1 Hz;
+* subscribes ``/qddleg/joint_trajectory`` (trajectory_msgs/JointTrajectory: drive setpoints
+  with their gains, executed at the physics/drive rate; layout in
+  :mod:`qddleg_msgs_py.conversions`) and ``/qddleg/controller_heartbeat`` (std_msgs/Header:
+  the controller is alive; the stamp is the newest joint state it has processed);
+* serves ``/qddleg/reset`` (std_srvs/Trigger): start pose, zero torque until the next
+  trajectory; ``/qddleg/tare`` (std_srvs/Trigger): bias the force/torque sensor with the leg
+  unloaded (backends with a real sensor; others refuse with a reason).
 
-Timing (``timing``): ``realtime`` -- a thread paced by the wall clock at ``publish_rate_hz``
-advances the backend one publish period and publishes; ``lockstep`` -- after publishing the
-state stamped t the bridge waits up to ``lockstep_timeout_s`` of wall time for a command whose
-header stamp is >= t, then advances one publish period and publishes again.
+Trajectory execution (:class:`qddleg_core.bridge_logic.SetpointScheduler`; the backend asks it
+for the setpoint every physics step or drive cycle and applies it through the one drive law and
+envelope clip, :class:`qddleg_core.backend.DriveLaw`): a trajectory starts at its header stamp
+on the bridge's clock (the zero stamp: on receipt); a late one starts on arrival, whole, and is
+counted; a newer one replaces the running one from its start time; the last point is held. The
+bridge has no gains of its own: they travel with the setpoints (effort-only: kp = kd = 0).
 
-Command handling (:class:`qddleg_core.bridge_logic.CommandGate`): ``effort`` or ``impedance``
-mode, timeout -> damping -> zero torque, bad commands rejected, counted, reported, never applied.
+Timing (``timing``): ``realtime`` -- a thread paced by the monotonic clock at
+``publish_rate_hz`` advances the backend one publish period and publishes; ``lockstep`` -- after
+publishing the state stamped t the bridge waits for the controller's answer to it (a heartbeat
+stamped >= t, or a trajectory stamped >= t or with the zero stamp), then advances one period.
+
+Watchdog (monotonic clock, in both modes): a controller silent for ``command_timeout_s`` past
+the end of its trajectories -> damping (``damping_kd``) for ``damping_duration_s`` -> zero
+torque, until a new trajectory arrives. In lockstep, a controller that has answered before and
+is then silent for ``lockstep_timeout_s`` is lost: damping at once, and the bridge runs on at
+the wall clock's pace until the controller answers again. Bad trajectories are rejected,
+counted, reported in diagnostics and never applied.
 """
 
 from __future__ import annotations
@@ -31,27 +45,30 @@ from __future__ import annotations
 import collections
 import sys
 import threading
-import time
-from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 
-from qddleg_core.bridge_logic import COMMAND_MODES, CommandGate, GateConfig
-from qddleg_core.leg import config_path, load_leg_description
+from qddleg_core.bridge_logic import GateConfig, SetpointScheduler
+from qddleg_core.clock import monotonic_s
+from qddleg_core.leg import load_leg_description, resolve_leg_path
 from qddleg_core.records import HealthStatus
 from qddleg_msgs_py import names, qos
 from qddleg_msgs_py.conversions import (
     MessageError,
     diagnostics_to_msg,
-    joint_command_from_msg,
     leg_state_to_msg,
+    setpoint_trajectory_from_msg,
     wrench_to_msg,
 )
 from qddleg_ros.backends import BACKEND_FACTORIES, BACKEND_PARAMETERS, make_backend
@@ -64,36 +81,30 @@ from qddleg_ros.node_support import (
 )
 
 TIMING_MODES = ("realtime", "lockstep")
-GAIN_MAX = 1000.0
 
 
 def common_parameters(default_backend: str) -> list[ParameterSpec]:
     """The parameters every bridge declares (backend-specific ones come from the registry)."""
+    del default_backend
     return [
         ParameterSpec("leg_description", "",
                       "leg description YAML: a path, or a name in config/; '' = leg.yaml",
                       read_only=True),
-        ParameterSpec("command_mode", "effort",
-                      "effort: tau = effort; impedance: tau = effort + kp (q_des - q) + "
-                      "kd (qd_des - qd) every physics step", choices=COMMAND_MODES),
-        ParameterSpec("hip_kp", 0.0, "hip impedance stiffness (N m/rad)", 0.0, GAIN_MAX),
-        ParameterSpec("hip_kd", 0.0, "hip impedance damping (N m s/rad)", 0.0, GAIN_MAX / 10),
-        ParameterSpec("knee_kp", 0.0, "knee impedance stiffness (N m/rad)", 0.0, GAIN_MAX),
-        ParameterSpec("knee_kd", 0.0, "knee impedance damping (N m s/rad)", 0.0, GAIN_MAX / 10),
         ParameterSpec("publish_rate_hz", 1000.0, "joint state / wrench publish rate (Hz)",
                       1.0, 10000.0, read_only=True),
         ParameterSpec("physics_rate_hz", 4000.0,
-                      "physics and torque-law rate of a simulating backend (Hz)", 100.0, 100000.0,
+                      "physics and drive-law rate of a simulating backend (Hz)", 100.0, 100000.0,
                       read_only=True),
         ParameterSpec("timing", "realtime", "realtime (wall-clock paced) or lockstep",
                       choices=TIMING_MODES, read_only=True),
         ParameterSpec("lockstep_timeout_s", 1.0,
-                      "lockstep: wall time to wait for a command before advancing anyway (s)",
+                      "lockstep: wall time waited for the controller's answer; past it a "
+                      "controller that had answered is lost (damping, wall-clock pace) (s)",
                       0.001, 3600.0),
-        ParameterSpec("command_timeout_s", 0.05,
-                      "age of the newest command after which it is stale (s, backend time)",
-                      0.001, 60.0),
-        ParameterSpec("damping_kd", 0.5, "damping gain while stale (N m s/rad)", 0.0, 100.0),
+        ParameterSpec("command_timeout_s", 0.25,
+                      "controller silence past the end of its trajectories after which the "
+                      "bridge damps (s, monotonic)", 0.001, 60.0),
+        ParameterSpec("damping_kd", 0.5, "damping gain after a timeout (N m s/rad)", 0.0, 100.0),
         ParameterSpec("damping_duration_s", 1.0,
                       "damping time after a timeout before zero torque (s)", 0.0, 3600.0),
         ParameterSpec("gui", False, "open the pybullet GUI (needs a display)", read_only=True),
@@ -105,14 +116,6 @@ def common_parameters(default_backend: str) -> list[ParameterSpec]:
     ]
 
 
-def resolve_leg_path(value: str) -> Path:
-    """A leg description path: '' -> config/leg.yaml; a bare name -> config/<name>."""
-    if not value:
-        return config_path("leg.yaml")
-    path = Path(value)
-    return path if path.exists() or path.is_absolute() else config_path(value)
-
-
 def _validate_all(values: dict[str, Any]) -> str | None:
     if values["physics_rate_hz"] < values["publish_rate_hz"]:
         return "physics_rate_hz must be >= publish_rate_hz"
@@ -120,15 +123,16 @@ def _validate_all(values: dict[str, Any]) -> str | None:
 
 
 def gate_config(values: dict[str, Any]) -> GateConfig:
-    """The gate settings from the node's parameter values."""
+    """The watchdog settings from the node's parameter values."""
     return GateConfig(
-        mode=str(values["command_mode"]),
-        kp_nm_per_rad=(float(values["hip_kp"]), float(values["knee_kp"])),
-        kd_nm_s_per_rad=(float(values["hip_kd"]), float(values["knee_kd"])),
         command_timeout_s=float(values["command_timeout_s"]),
         damping_kd_nm_s_per_rad=float(values["damping_kd"]),
         damping_duration_s=float(values["damping_duration_s"]),
     )
+
+
+def _stamp_ns(stamp: Any) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 class LegBridgeNode(Node):
@@ -156,7 +160,7 @@ class LegBridgeNode(Node):
         self._name = node_name
         self.leg = load_leg_description(resolve_leg_path(str(values["leg_description"])))
         self._lock = threading.RLock()
-        self._gate = CommandGate(gate_config(values))
+        self._scheduler = SetpointScheduler(gate_config(values))
         self._period_s = 1.0 / float(values["publish_rate_hz"])
         self._timing = str(values["timing"])
         try:
@@ -169,21 +173,32 @@ class LegBridgeNode(Node):
             JointState, names.JOINT_STATES_TOPIC, qos.STATE_QOS
         )
         self._wrench_pub = self.create_publisher(WrenchStamped, names.WRENCH_TOPIC, qos.STATE_QOS)
+        # /clock in lockstep, where the other nodes run on the simulated time (in realtime they
+        # use the wall clock, and 1 kHz of /clock would cost CPU for no reader).
         self._clock_pub = (
             self.create_publisher(Clock, names.CLOCK_TOPIC, qos.STATE_QOS)
-            if self._simulates_time
+            if self._simulates_time and self._timing == "lockstep"
             else None
         )
         self._diag_pub = self.create_publisher(
             DiagnosticArray, names.DIAGNOSTICS_TOPIC, qos.STATUS_QOS
         )
         self.create_subscription(
-            JointState, names.JOINT_COMMAND_TOPIC, self._on_command, qos.CONTROL_INPUT_QOS
+            JointTrajectory,
+            names.JOINT_TRAJECTORY_TOPIC,
+            self._on_trajectory,
+            qos.COMMAND_INPUT_QOS,
+        )
+        self.create_subscription(
+            Header, names.CONTROLLER_HEARTBEAT_TOPIC, self._on_heartbeat, qos.CONTROL_INPUT_QOS
         )
         self.create_service(Trigger, names.RESET_SERVICE, self._on_reset)
         self.create_service(Trigger, names.TARE_SERVICE, self._on_tare)
         self.add_post_set_parameters_callback(self._on_parameters_set)
-        self.create_timer(1.0 / float(values["diagnostics_rate_hz"]), self._publish_diagnostics)
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(
+            1.0 / float(values["diagnostics_rate_hz"]), self._publish_diagnostics, clock=steady
+        )
 
         self.published = 0
         self._periods_s: collections.deque[float] = collections.deque(maxlen=5000)
@@ -191,8 +206,11 @@ class LegBridgeNode(Node):
         self._priority = int(values["realtime_priority"])
         self.overruns = 0
         self.lockstep_timeouts = 0
-        self._last_publish_wall = time.monotonic()
+        self._last_publish_wall = monotonic_s()
         self._published_ns = -1
+        self._controller_seen = False  # lockstep: the controller has answered a state
+        self._controller_lost = False  # lockstep: it then fell silent (wall-clock pace)
+        self._lost_at = (0.0, 0.0)  # (monotonic, backend) time when it was lost
         self._running = True
         self._thread: threading.Thread | None = None
         with self._lock:
@@ -204,32 +222,32 @@ class LegBridgeNode(Node):
             self._thread = threading.Thread(target=self._realtime_loop, daemon=True)
             self._thread.start()
         else:
-            check = min(0.05, float(values["lockstep_timeout_s"]) / 4.0)
-            self.create_timer(check, self._lockstep_watchdog)
+            check = min(0.02, float(values["lockstep_timeout_s"]) / 4.0)
+            self.create_timer(check, self._lockstep_watchdog, clock=steady)
         self.get_logger().info(
             f"{node_name}: backend {kind}, {self._timing} at {values['publish_rate_hz']:g} Hz, "
-            f"{values['command_mode']} mode, leg {self.leg.name}"
+            f"leg {self.leg.name}"
         )
 
     # --- stepping and publishing -----------------------------------------------------------
 
     def _tick(self) -> None:
-        """Apply the gate's setpoint, advance one publish period, publish (lock held)."""
-        now = self._backend.now_s()
-        self._backend.write(self._gate.setpoint(now))
-        self._backend.advance(self._period_s)
+        """Watchdog, advance one publish period applying the schedule, publish (lock held)."""
+        self._scheduler.update(self._backend.now_s(), monotonic_s())
+        self._backend.advance(self._period_s, self._scheduler)
         self._publish_state()
 
     def _publish_state(self) -> None:
         state, wrench = self._backend.read()
+        self._scheduler.observe((float(state.position[1]), float(state.position[2])))
         state_msg = leg_state_to_msg(state)
         self._state_pub.publish(state_msg)
         self._wrench_pub.publish(wrench_to_msg(wrench))
         stamp = state_msg.header.stamp  # converted once, reused for /clock and lockstep
         if self._clock_pub is not None:
             self._clock_pub.publish(Clock(clock=stamp))
-        self._published_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
-        now = time.monotonic()
+        self._published_ns = _stamp_ns(stamp)
+        now = monotonic_s()
         self._periods_s.append(now - self._last_publish_wall)
         self._last_publish_wall = now
         self.published += 1
@@ -246,10 +264,10 @@ class LegBridgeNode(Node):
         )
 
     def _timed_tick(self) -> None:
-        started = time.monotonic()
+        started = monotonic_s()
         with self._lock:
             self._tick()
-        self._tick_s.append(time.monotonic() - started)
+        self._tick_s.append(monotonic_s() - started)
 
     def _count_overrun(self) -> None:
         self.overruns += 1
@@ -261,40 +279,77 @@ class LegBridgeNode(Node):
         return False
 
     def _lockstep_watchdog(self) -> None:
+        """Lockstep without an answer: the controller is lost once it had answered before
+        (damping at once, then the wall clock's pace); before that, one step per timeout."""
         timeout = float(self.get_parameter("lockstep_timeout_s").value)
-        if time.monotonic() - self._last_publish_wall >= timeout:
-            with self._lock:
-                self.lockstep_timeouts += 1
-                self._tick()
+        now = monotonic_s()
+        with self._lock:
+            if self._controller_lost:
+                wall0, backend0 = self._lost_at
+                target = backend0 + (now - wall0)
+                for _ in range(500):  # at most 0.5 s of leg time per call
+                    if self._backend.now_s() > target - 0.5 * self._period_s:
+                        break
+                    self._tick()
+                return
+            if now - self._last_publish_wall < timeout:
+                return
+            self.lockstep_timeouts += 1
+            if self._controller_seen:
+                self._controller_lost = True
+                self._lost_at = (now, self._backend.now_s())
+                self._scheduler.controller_lost(now)
+                self.get_logger().error(
+                    f"lockstep: no answer from the controller for {timeout:g} s: damping, "
+                    "running at the wall clock's pace until it answers again"
+                )
+            self._tick()
+
+    def _answered(self, stamp_ns: int | None) -> None:
+        """Lockstep: a controller message answering the newest state releases the step."""
+        if self._timing != "lockstep":
+            return
+        if stamp_ns is not None and stamp_ns < self._published_ns - 1000:
+            return  # answers an older state
+        self._controller_seen = True
+        if self._controller_lost:
+            self._controller_lost = False
+            self.get_logger().info("lockstep: the controller answers again")
+        self._tick()
 
     # --- callbacks -------------------------------------------------------------------------
 
-    def _on_command(self, msg: JointState) -> None:
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
         with self._lock:
-            now = self._backend.now_s()
             try:
-                command = joint_command_from_msg(msg)
+                trajectory = setpoint_trajectory_from_msg(msg)
             except MessageError as error:
-                self._gate.reject(str(error))
+                self._scheduler.reject(str(error))
                 self.get_logger().warning(
-                    f"rejected command: {error}", throttle_duration_sec=1.0
+                    f"rejected trajectory: {error}", throttle_duration_sec=1.0
                 )
                 return
-            reason = self._gate.submit(command, now)
-            if reason is not None:
-                self.get_logger().warning(f"rejected command: {reason}", throttle_duration_sec=1.0)
-                return
-            if self._timing == "lockstep":
-                stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-                if stamp_ns >= self._published_ns - 1000:
-                    self._tick()
+            lateness = self._scheduler.submit(trajectory, self._backend.now_s(), monotonic_s())
+            if lateness > 0.0:
+                self.get_logger().warning(
+                    f"trajectory arrived {lateness * 1e3:.1f} ms after its start time: started "
+                    "on arrival, whole", throttle_duration_sec=1.0,
+                )
+            stamp = msg.header.stamp
+            zero = stamp.sec == 0 and stamp.nanosec == 0
+            self._answered(None if zero else _stamp_ns(stamp))
+
+    def _on_heartbeat(self, msg: Header) -> None:
+        with self._lock:
+            self._scheduler.heartbeat(monotonic_s())
+            self._answered(_stamp_ns(msg.stamp))
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         del request
         try:
             with self._lock:
                 self._backend.reset()
-                self._gate.clear()
+                self._scheduler.clear()
                 if self._timing == "lockstep":
                     self._publish_state()
             response.success = True
@@ -330,14 +385,12 @@ class LegBridgeNode(Node):
         del parameters
         values = parameter_values(self, self._specs)
         with self._lock:
-            self._gate.reconfigure(gate_config(values))
+            self._scheduler.reconfigure(gate_config(values))
 
     def _publish_diagnostics(self) -> None:
         with self._lock:
             now = self._backend.now_s()
-            phase = self._gate.phase(now)
-            counters = self._gate.counters()
-            statuses = [self._command_status(phase, counters), self._timing_status()]
+            statuses = [self._command_status(), self._timing_status()]
             try:
                 statuses += self._backend.health()
             except Exception as error:  # noqa: BLE001
@@ -346,20 +399,34 @@ class LegBridgeNode(Node):
                 )
         self._diag_pub.publish(diagnostics_to_msg(statuses, now))
 
-    def _command_status(self, phase: str, counters: dict[str, int]) -> HealthStatus:
+    def _command_status(self) -> HealthStatus:
+        scheduler = self._scheduler
+        phase = scheduler.phase()
+        counters = scheduler.counters()
         level = HealthStatus.WARN if phase in ("damping", "zero") else HealthStatus.OK
-        message = f"{phase}; {counters['rejected']} rejected"
+        message = f"{phase}; {counters['rejected']} rejected, {counters['late']} late"
+
+        def ms(value: float) -> str:
+            return f"{value * 1e3:.3f}"
+
         return HealthStatus(
             f"qddleg {self._name}: commands",
             level,
             message,
             (
                 ("phase", phase),
-                ("mode", self._gate.config.mode),
                 ("accepted", str(counters["accepted"])),
                 ("rejected", str(counters["rejected"])),
+                ("late", str(counters["late"])),
+                ("last_late_ms", ms(scheduler.last_late_s)),
+                ("max_late_ms", ms(scheduler.max_late_s)),
+                ("replaced", str(counters["replaced"])),
                 ("stale", str(counters["stale"])),
-                ("last_rejection", self._gate.last_rejection),
+                ("heartbeats", str(counters["heartbeats"])),
+                ("controller_gap_p99_ms", ms(scheduler.gap_percentile_s(0.99))),
+                ("controller_gap_max_ms", ms(scheduler.max_gap_s)),
+                ("controller_silent_ms", ms(scheduler.silent_s(monotonic_s()))),
+                ("last_rejection", scheduler.last_rejection),
             ),
         )
 
@@ -381,6 +448,7 @@ class LegBridgeNode(Node):
                 ("published", str(self.published)),
                 ("overruns", str(self.overruns)),
                 ("lockstep_timeouts", str(self.lockstep_timeouts)),
+                ("controller_lost", str(self._controller_lost)),
                 ("backend_time_s", f"{self._backend.now_s():.6f}"),
                 ("publish_period_p50_ms", percentile_ms(periods, 0.5)),
                 ("publish_period_p99_ms", percentile_ms(periods, 0.99)),
@@ -400,5 +468,3 @@ class LegBridgeNode(Node):
                 self._backend.close()
             except Exception as error:  # noqa: BLE001
                 self.get_logger().error(f"backend close failed: {error}")
-
-

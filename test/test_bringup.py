@@ -20,27 +20,20 @@ def test_node_set_overrides_follow_the_options():
     specs = {s.name: s for s in node_set("sim", "leg_knee_extensor.yaml", "impedance", "lockstep")}
     assert list(specs) == ["optimiser", "sim-bridge", "controller", "force-logger"]
     bridge, controller = specs["sim-bridge"], specs["controller"]
-    assert (
-        bridge.overrides["timing"] == "lockstep"
-        and bridge.overrides["command_mode"] == "impedance"
-    )
-    assert (
-        controller.overrides["control_trigger"] == "state" and controller.overrides["use_sim_time"]
-    )
-    # The controller's model of the bridge's gains is the bridge's gains.
-    assert controller.overrides["bridge_kp"] == [
-        bridge.overrides["hip_kp"],
-        bridge.overrides["knee_kp"],
-    ]
-    assert controller.overrides["bridge_kd"] == [
-        bridge.overrides["hip_kd"],
-        bridge.overrides["knee_kd"],
-    ]
+    assert bridge.overrides["timing"] == "lockstep"
+    # the controller owns every gain: the bridge gets none, nor a command mode
+    assert not {"command_mode", "hip_kp", "hip_kd", "knee_kp", "knee_kd"} & set(bridge.overrides)
+    assert not {"bridge_kp", "bridge_kd"} & set(controller.overrides)
+    assert controller.overrides["command_mode"] == "impedance"
+    assert controller.overrides["timing"] == "lockstep" and controller.overrides["use_sim_time"]
     assert bridge.overrides["leg_description"] == controller.overrides["leg_description"]
     assert bridge.overrides["leg_description"].endswith("config/leg_knee_extensor.yaml")
     argv = controller.argv()
     assert argv[1:5] == ["-m", "qddleg_ros.cli", "controller", "--ros-args"]
-    assert "control_trigger:=state" in argv and "bridge_kp:=[30.0,30.0]" in argv
+    assert "timing:=lockstep" in argv
+    hardware = {s.name: s for s in node_set("hardware", None, "impedance", "realtime")}
+    assert hardware["controller"].overrides["rail_is_measured"] is False
+    assert "rail_is_measured" not in controller.overrides
     assert parse_overrides(["controller:kp:=[1.0, 2.0]", "sim-bridge:gui:=false"]) == {
         "controller": {"kp": [1.0, 2.0]},
         "sim-bridge": {"gui": False},

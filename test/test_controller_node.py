@@ -1,20 +1,21 @@
 """The controller node's refusals and safety behaviour, driven by a probe that plays the bridge.
 
-The probe publishes joint states of a leg standing still at the stand pose (stamped with a
-steadily advancing clock), plans on /qddleg/jump_plan and calls the services. The controller
-runs as its own process (timer trigger, 1 kHz).
+The probe publishes joint states and wrenches of a leg standing still at the stand pose
+(stamped with a steadily advancing clock), plans on /qddleg/jump_plan, records the
+trajectories and heartbeats the controller sends and calls the services. The controller runs
+as its own process.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import signal
 import time
 
 import numpy as np
 import pytest
 
-from qddleg_core.controller import check_plan
 from qddleg_core.kinematics import inverse_kinematics
 from qddleg_core.leg import config_path, load_leg_description
 from qddleg_core.plan import JumpPlan
@@ -33,12 +34,13 @@ def plan() -> JumpPlan:
 
 
 class Probe:
-    """Plays the bridge (joint states) and the optimiser (plans); calls the services."""
+    """Plays the bridge (joint states, wrench) and the optimiser (plans); calls the services."""
 
-    def __init__(self, node) -> None:
+    def __init__(self, node, period_s: float = 0.002, auto: bool = True) -> None:
+        from geometry_msgs.msg import WrenchStamped
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import JointState
-        from std_msgs.msg import String
+        from std_msgs.msg import Header, String
         from trajectory_msgs.msg import JointTrajectory
 
         from qddleg_msgs_py import names, qos
@@ -48,11 +50,16 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=node.context)
         self.executor.add_node(node)
         self.leg = load_leg_description(LEG)
-        self.q = inverse_kinematics(0.0, -self.leg.stand_height_m, 0.12, 0.12)
+        self.q = list(inverse_kinematics(0.0, -self.leg.stand_height_m, 0.12, 0.12))
+        self.rail_m = self.leg.stand_height_m
+        self.force_z_n = self.leg.total_mass_kg * 9.81
         self.state_pub = node.create_publisher(JointState, names.JOINT_STATES_TOPIC, qos.STATE_QOS)
+        self.wrench_pub = node.create_publisher(WrenchStamped, names.WRENCH_TOPIC, qos.STATE_QOS)
         self.plan_pub = node.create_publisher(JointTrajectory, names.JUMP_PLAN_TOPIC, qos.PLAN_QOS)
         self.controller: list[dict] = []
-        self.commands = 0
+        self.trajectories: list[tuple[float, object]] = []
+        self.heartbeats: list[float] = []
+        self.published: list[float] = []
         node.create_subscription(
             String,
             names.CONTROLLER_STATE_TOPIC,
@@ -60,30 +67,53 @@ class Probe:
             qos.STATUS_QOS,
         )
         node.create_subscription(
-            JointState, names.JOINT_COMMAND_TOPIC, self._on_command, qos.COMMAND_QOS
+            JointTrajectory, names.JOINT_TRAJECTORY_TOPIC, self._on_trajectory, qos.RECORDER_QOS
+        )
+        node.create_subscription(
+            Header, names.CONTROLLER_HEARTBEAT_TOPIC, self._on_heartbeat, qos.RECORDER_QOS
         )
         self.publishing = True
         self.bad_state = False
+        self.clock_offset_s = 0.0
         self.t0 = time.monotonic()
-        node.create_timer(0.002, self._publish_state)
+        if auto:
+            node.create_timer(period_s, self.publish_state)
 
-    def _on_command(self, msg) -> None:
-        self.commands += 1
+    def _on_trajectory(self, msg) -> None:
+        from qddleg_msgs_py.conversions import setpoint_trajectory_from_msg
 
-    def _publish_state(self) -> None:
+        self.trajectories.append((time.monotonic(), setpoint_trajectory_from_msg(msg)))
+
+    def _on_heartbeat(self, msg) -> None:
+        from qddleg_msgs_py.conversions import time_from_msg
+
+        self.heartbeats.append(time_from_msg(msg.stamp))
+
+    def stamp(self) -> float:
+        return time.monotonic() - self.t0 + self.clock_offset_s
+
+    def publish_state(self, stamp_s: float | None = None) -> None:
+        from geometry_msgs.msg import WrenchStamped
         from sensor_msgs.msg import JointState
 
         from qddleg_msgs_py.conversions import time_to_msg
 
         if not self.publishing:
             return
+        stamp = self.stamp() if stamp_s is None else stamp_s
         msg = JointState()
-        msg.header.stamp = time_to_msg(time.monotonic() - self.t0)
+        msg.header.stamp = time_to_msg(stamp)
         msg.name = ["rail", "hip", "knee"]
-        msg.position = [self.leg.stand_height_m, *self.q]
+        msg.position = [self.rail_m, *self.q]
         msg.velocity = [0.0, 0.0, math.nan if self.bad_state else 0.0]
         msg.effort = [0.0, 0.0, 0.0]
         self.state_pub.publish(msg)
+        wrench = WrenchStamped()
+        wrench.header.stamp = msg.header.stamp
+        wrench.header.frame_id = "ground"
+        wrench.wrench.force.z = self.force_z_n
+        self.wrench_pub.publish(wrench)
+        self.published.append(stamp)
 
     def spin(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
@@ -129,89 +159,121 @@ def _scaled(plan: JumpPlan, factor: float) -> JumpPlan:
     return JumpPlan(**values)
 
 
-def test_refusals_and_stale_states(start_node, ros_node, plan):
-    controller = start_node(
+def _controller(start_node, *extra: str):
+    return start_node(
         "controller",
         "--ros-args",
         "--params-file",
         str(config_path("controller.yaml")),
         "-p",
         f"leg_description:={LEG}",
-        # Generous: a loaded CI machine can stall the probe's 2 ms state stream for > 50 ms.
-        "-p",
-        "state_timeout_s:=0.5",
+        *extra,
     )
+
+
+def test_refusals_heartbeats_and_a_lost_or_restarted_bridge(start_node, ros_node, plan):
+    controller = _controller(start_node, "-p", "state_timeout_s:=0.25")
     probe = Probe(ros_node)
-    assert probe.spin_until(lambda: probe.last().get("phase") == "idle", 30.0), controller.output()
-
-    # Jump without a plan.
-    reply = probe.call(probe.names.JUMP_SERVICE)
-    assert not reply.success and "no plan" in reply.message
-
-    # A plan beyond the actuators is refused with the reason; the node keeps running.
-    too_strong = _scaled(plan, 1.2)
-    assert check_plan(too_strong, probe.leg) is not None
-    probe.publish_plan(too_strong)
-    assert probe.spin_until(
-        lambda: "exceeds the actuator envelope" in probe.last().get("last_refusal", ""), 10.0
-    )
-    assert probe.last()["plan_loaded"] is False
-    assert "plan refused" in controller.output()
-
-    # A good plan is taken; the leg stands; the jump starts.
-    probe.publish_plan(plan)
-    assert probe.spin_until(
-        lambda: probe.last().get("plan_loaded") and probe.last().get("standing"), 10.0
-    ), (probe.last(), controller.output())
-    reply = probe.call(probe.names.JUMP_SERVICE)
-    assert reply.success, reply.message
-    # A second request while jumping is refused.
-    reply = probe.call(probe.names.JUMP_SERVICE)
-    assert not reply.success and "jump" in reply.message
-
-    # The push-off runs by the clock: the plan's end is take-off, so the controller reaches
-    # flight with these still states; a jump then is refused.
-    assert probe.spin_until(lambda: probe.last().get("phase") == "flight", 10.0), (
+    assert probe.spin_until(lambda: probe.last().get("phase") == "idle", 20.0), (
         controller.output()
     )
+    # enabling sent the move to the stand pose: a trajectory with the stance gains
+    assert probe.spin_until(lambda: bool(probe.trajectories), 5.0)
+    _, move = probe.trajectories[0]
+    np.testing.assert_allclose(move.kp_nm_per_rad, 30.0)
+    np.testing.assert_allclose(move.position_rad[-1], probe.q, atol=1e-3)
+    # realtime: heartbeats at about 50 Hz, stamped with the states it processed
+    probe.heartbeats.clear()
+    probe.spin(1.0)
+    assert 30 <= len(probe.heartbeats) <= 70
+    assert max(probe.heartbeats) <= probe.published[-1] + 1e-9
+    assert probe.spin_until(lambda: probe.last().get("standing"), 10.0)
+
     reply = probe.call(probe.names.JUMP_SERVICE)
-    assert not reply.success and reply.message == "leg is in flight"
+    assert not reply.success and "no plan" in reply.message
+    probe.publish_plan(_scaled(plan, 1.05))
+    assert probe.spin_until(lambda: "envelope" in probe.last().get("plan_refusal", ""), 10.0)
+    assert not probe.last()["plan_loaded"]
+    probe.publish_plan(plan)
+    assert probe.spin_until(lambda: probe.last().get("plan_loaded"), 10.0)
+    assert probe.last()["plan_refusal"] == ""
 
-    # Stale joint states -> damping (latched), node alive, enable refused until states return.
-    probe.publishing = False
-    assert probe.spin_until(lambda: probe.last().get("phase") == "damping", 5.0)
-    assert "stale joint states" in probe.last()["reason"]
-    probe.spin(0.6)  # drain commands already queued
-    count = probe.commands
-    probe.spin(0.3)
-    assert probe.commands == count  # no commands from stale data: the bridge's timeout damps
-    reply = probe.call(probe.names.ENABLE_SERVICE, True)
-    assert not reply.success and "no fresh joint states" in reply.message
-    assert controller.alive()
-
-    # Non-finite joint states are rejected and counted; still stale -> still damping.
+    # bad states are rejected and counted, the node keeps running
     probe.bad_state = True
-    probe.publishing = True
     probe.spin(0.3)
-    assert controller.alive() and probe.last().get("phase") == "damping"
     probe.bad_state = False
-    probe.spin(0.2)
-    reply = probe.call(probe.names.ENABLE_SERVICE, True)
-    assert reply.success, reply.message
-    assert probe.spin_until(lambda: probe.last().get("phase") == "idle", 5.0)
+    assert controller.alive()
+    assert "joint state rejected" in controller.output()
 
-    # Stop -> damping at once; disable -> zero torque.
-    reply = probe.call(probe.names.STOP_SERVICE)
-    assert reply.success
-    assert probe.spin_until(lambda: probe.last().get("phase") == "damping", 2.0)
+    # --- the bridge falls silent: damping (sent to whatever bridge listens), latched -------
+    probe.publishing = False
+    assert probe.spin_until(lambda: probe.last().get("phase") == "damping", 5.0), (
+        controller.output()
+    )
+    assert probe.last()["bridge"] == "lost"
+    _, damping = probe.trajectories[-1]
+    np.testing.assert_allclose(damping.kp_nm_per_rad, 0.0)
+    np.testing.assert_allclose(damping.kd_nm_s_per_rad[0], [0.05, 0.05])
+    # status keeps coming without states (the timers run on the steady clock)
+    count = len(probe.controller)
+    probe.spin(0.5)
+    assert len(probe.controller) >= count + 3
+    probe.publishing = True
+    probe.spin(0.8)
+    assert probe.last()["phase"] == "damping", "a lost bridge needs a fresh enable"
     reply = probe.call(probe.names.JUMP_SERVICE)
     assert not reply.success and "damping" in reply.message
-    reply = probe.call(probe.names.ENABLE_SERVICE, False)
-    assert reply.success
-    assert probe.spin_until(lambda: probe.last().get("phase") == "disabled", 2.0)
+    assert probe.call(probe.names.ENABLE_SERVICE, True).success
+    assert probe.spin_until(lambda: probe.last().get("phase") == "idle", 5.0)
+
+    # --- the bridge restarts: its clock starts again from 0 -> damping, latched -----------
+    probe.clock_offset_s = -(time.monotonic() - probe.t0)
+    assert probe.spin_until(lambda: probe.last().get("phase") == "damping", 5.0)
+    assert "bridge restarted" in probe.last()["reason"]
+    # states flow again (bridge ok) but the fault stays latched
+    assert probe.spin_until(lambda: probe.last().get("bridge") == "ok", 5.0)
+    probe.spin(0.5)
+    assert probe.last()["phase"] == "damping"
+    assert probe.call(probe.names.ENABLE_SERVICE, True).success
+    assert probe.spin_until(lambda: probe.last().get("phase") == "idle", 5.0)
+
+    # --- in the air (rail high above the ground, no ground force): enable refused ---------
+    assert probe.call(probe.names.STOP_SERVICE).success
+    probe.rail_m = probe.leg.stand_height_m + 0.3
+    probe.force_z_n = 0.0
+    probe.spin(0.3)
+    reply = probe.call(probe.names.ENABLE_SERVICE, True)
+    assert not reply.success and "off the ground" in reply.message
+    assert probe.last()["phase"] == "damping"
+    probe.rail_m = probe.leg.stand_height_m
+    probe.force_z_n = probe.leg.total_mass_kg * 9.81
+    probe.spin(0.3)
+    assert probe.call(probe.names.ENABLE_SERVICE, True).success
     assert controller.alive()
-    output = controller.output()
-    assert "phase flight -> damping" in output and "joint state rejected" in output
+    assert "Traceback" not in controller.output()
+
+
+def test_lockstep_answers_each_state_exactly_once(start_node, ros_node):
+    controller = _controller(start_node, "-p", "timing:=lockstep")
+    probe = Probe(ros_node, auto=False)
+    probe.spin_until(lambda: probe.state_pub.get_subscription_count() > 0, 20.0)
+    answers_before = 0
+    stamp = 0.0
+    for k in range(60):
+        stamp = k * 1e-3
+        probe.publish_state(stamp)
+        assert probe.spin_until(
+            lambda before=answers_before: len(probe.heartbeats) + len(probe.trajectories)
+            > before,
+            10.0,
+        ), controller.output()
+        probe.spin(0.01)  # a second answer to the same state would show up here
+        answers = len(probe.heartbeats) + len(probe.trajectories)
+        assert answers == answers_before + 1, (k, probe.heartbeats[-3:])
+        answers_before = answers
+    assert probe.heartbeats and probe.heartbeats[-1] == pytest.approx(stamp)
+    assert probe.trajectories, "enabling answered with the move to the stand pose"
+    assert controller.alive()
 
 
 def test_bad_parameters_are_refused(start_node, ros_node):
@@ -230,6 +292,8 @@ def test_bad_parameters_are_refused(start_node, ros_node):
     def set_param(name, value) -> bool:
         if isinstance(value, str):
             pv = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+        elif isinstance(value, float):
+            pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
         else:
             pv = ParameterValue(
                 type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=value
@@ -245,9 +309,9 @@ def test_bad_parameters_are_refused(start_node, ros_node):
     assert not set_param("command_mode", "torque")
     assert not set_param("kp", [1.0, 2.0, 3.0])
     assert not set_param("kd", [-1.0, 0.5])
+    assert not set_param("contact_off_n", 5.0)  # above contact_on_n: no hysteresis
     assert set_param("kp", [20.0, 25.0])
     assert controller.alive()
-    # A leg description that does not exist: the node exits with a clear message.
     broken = start_node(
         "controller",
         "--ros-args",
@@ -261,137 +325,15 @@ def test_bad_parameters_are_refused(start_node, ros_node):
         time.sleep(0.1)
     assert not broken.alive()
     assert "cannot start" in broken.output() and "cannot read" in broken.output()
-    np.testing.assert_equal(controller.alive(), True)
-
-
-@pytest.mark.parametrize(
-    ("control_loop", "stop_signal"), [("thread", "SIGTERM"), ("timer", "SIGINT")]
-)
-def test_timer_trigger_publishes_at_its_rate_and_stops_cleanly(
-    start_node, ros_node, control_loop, stop_signal
-):
-    """Timer trigger against the bridge with the fake backend (realtime, 1 kHz): commands
-    flow at roughly the control rate (a loose lower bound, not a timing target: see
-    bench/bench_controller.py), and the node exits with code 0 and no traceback on a signal
-    while its loop runs.
-
-    The rate is the growth of the node's own published-command counter between two
-    /diagnostics messages >= 2 s apart (over its monotonic clock), cross-checked by the
-    commands this probe receives (a starved probe undercounts, so only >= 50)."""
-    import signal
-
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import JointState
-
-    from qddleg_msgs_py import names, qos
-
-    common = ("-p", f"leg_description:={LEG}", "-p", "command_mode:=impedance")
-    bridge = start_node(
-        "sim-bridge",
-        "--ros-args",
-        "--params-file",
-        str(config_path("sim_bridge.yaml")),
-        "-p",
-        "backend:=fake",
-        *common,
-    )
-    controller = start_node(
-        "controller",
-        "--ros-args",
-        "--params-file",
-        str(config_path("controller.yaml")),
-        *common,
-        "-p",
-        f"control_loop:={control_loop}",
-        "-p",
-        "state_timeout_s:=0.5",
-        "-p",
-        "diagnostics_rate_hz:=5.0",
-    )
-    received: list[float] = []
-    reports: list[tuple[float, float]] = []  # (node's monotonic s, commands published)
-
-    def on_diagnostics(msg) -> None:
-        for status in msg.status:
-            if status.name == "qddleg controller":
-                values = {kv.key: kv.value for kv in status.values}
-                if "monotonic_s" in values:
-                    reports.append(
-                        (float(values["monotonic_s"]), float(values["commands_published"]))
-                    )
-
-    ros_node.create_subscription(
-        JointState,
-        names.JOINT_COMMAND_TOPIC,
-        lambda msg: received.append(time.monotonic()),
-        qos.COMMAND_QOS,
-    )
-    ros_node.create_subscription(
-        DiagnosticArray, names.DIAGNOSTICS_TOPIC, on_diagnostics, qos.STATUS_QOS
-    )
-    executor = SingleThreadedExecutor(context=ros_node.context)
-    executor.add_node(ros_node)
-
-    def first_counted() -> tuple[float, float] | None:
-        return next((r for r in reports if r[1] >= 50), None)
-
-    try:
-        deadline = time.monotonic() + 30.0
-        while first_counted() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.01)
-        start = first_counted()
-        assert start is not None, (controller.output(), bridge.output())
-        deadline = time.monotonic() + 20.0
-        while reports[-1][0] - start[0] < 2.0 and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.01)
-    finally:
-        executor.shutdown(timeout_sec=1.0)
-    end = reports[-1]
-    assert end[0] - start[0] >= 2.0, (reports, controller.output())
-    rate_hz = (end[1] - start[1]) / (end[0] - start[0])
-    assert rate_hz > 300.0, (rate_hz, controller.output())
-    # The commands are really on the wire (a Python probe on a loaded machine takes only a
-    # part of a 1 kHz stream: keep-last history drops what it does not take in time).
-    assert len(received) >= 50
-    assert controller.alive() and bridge.alive()
-    assert f"loop {control_loop}" in controller.output()
-    code = controller.stop(getattr(signal, stop_signal))
-    output = controller.log_path.read_text(errors="replace")  # stop() closed the log handle
-    assert code == 0, output
-    assert "Traceback" not in output and "Exception" not in output, output
-
-
-def test_a_stale_fault_clears_by_itself_but_a_stop_does_not(start_node, ros_node):
-    controller = start_node(
-        "controller",
-        "--ros-args",
-        "--params-file",
-        str(config_path("controller.yaml")),
-        "-p",
-        f"leg_description:={LEG}",
-        "-p",
-        "state_timeout_s:=0.3",
-        "-p",
-        "stale_recovery_s:=0.4",
-    )
-    probe = Probe(ros_node)
-    assert probe.spin_until(lambda: probe.last().get("phase") == "idle", 30.0), controller.output()
-
-    # States stop: damping. They come back: after 0.4 s of fresh states, idle again, unasked.
-    probe.publishing = False
-    assert probe.spin_until(lambda: probe.last().get("phase") == "damping", 5.0)
-    probe.spin(0.5)
-    assert probe.last().get("phase") == "damping"  # no states, no recovery
-    probe.publishing = True
-    resumed = time.monotonic()
-    assert probe.spin_until(lambda: probe.last().get("phase") == "idle", 10.0), controller.output()
-    assert time.monotonic() - resumed >= 0.4 - 0.05  # not before the recovery time
-    assert "re-enabling" in controller.output()
-
-    # A stop is the user's: damping stays although the states are fresh.
-    assert probe.call(probe.names.STOP_SERVICE).success
-    assert probe.spin_until(lambda: probe.last().get("phase") == "damping", 2.0)
-    probe.spin(1.2)
-    assert probe.last().get("phase") == "damping", probe.last()
     assert controller.alive()
+
+
+@pytest.mark.parametrize("stop_signal", ["SIGTERM", "SIGINT"])
+def test_the_controller_stops_cleanly(start_node, ros_node, stop_signal):
+    controller = _controller(start_node)
+    probe = Probe(ros_node)
+    assert probe.spin_until(lambda: probe.last().get("phase") == "idle", 20.0)
+    code = controller.stop(getattr(signal, stop_signal))
+    output = controller.log_path.read_text(errors="replace")
+    assert code == 0, output
+    assert "Traceback" not in output

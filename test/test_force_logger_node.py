@@ -16,8 +16,11 @@ from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 
+from qddleg_core.trajectory import SetpointTrajectory
 from qddleg_msgs_py import names, qos
+from qddleg_msgs_py.conversions import setpoint_trajectory_to_msg
 from qddleg_ros.tools import report
 
 pytestmark = pytest.mark.ros
@@ -31,8 +34,8 @@ def publishers(node):
             WrenchStamped, names.WRENCH_TOPIC, qos.STATE_QOS),
         names.JOINT_STATES_TOPIC: node.create_publisher(
             JointState, names.JOINT_STATES_TOPIC, qos.STATE_QOS),
-        names.JOINT_COMMAND_TOPIC: node.create_publisher(
-            JointState, names.JOINT_COMMAND_TOPIC, qos.COMMAND_QOS),
+        names.JOINT_TRAJECTORY_TOPIC: node.create_publisher(
+            JointTrajectory, names.JOINT_TRAJECTORY_TOPIC, qos.COMMAND_QOS),
         # type unknown to the logger until this publisher appears in the graph
         names.CONTROLLER_STATE_TOPIC: node.create_publisher(
             String, names.CONTROLLER_STATE_TOPIC, qos.STATUS_QOS),
@@ -53,8 +56,8 @@ def publish(node, pubs, start: int, count: int) -> None:
                            velocity=[0.0, 0.0, 0.0], effort=[0.0, 0.0, 0.0])
         state.header.stamp = wrench.header.stamp
         pubs[names.JOINT_STATES_TOPIC].publish(state)
-        command = JointState(name=["hip", "knee"], effort=[float(k), -float(k)])
-        pubs[names.JOINT_COMMAND_TOPIC].publish(command)
+        command = setpoint_trajectory_to_msg(SetpointTrajectory.effort([float(k), -float(k)]))
+        pubs[names.JOINT_TRAJECTORY_TOPIC].publish(command)
         if k % 10 == 0:
             pubs[names.CONTROLLER_STATE_TOPIC].publish(String(data=f"state {k}"))
         if k % 50 == 0:
@@ -66,7 +69,7 @@ def expected(start: int, count: int) -> dict[str, list]:
     return {
         names.WRENCH_TOPIC: [float(k) for k in ks],
         names.JOINT_STATES_TOPIC: [float(k) for k in ks],
-        names.JOINT_COMMAND_TOPIC: [float(k) for k in ks],
+        names.JOINT_TRAJECTORY_TOPIC: [float(k) for k in ks],
         names.CONTROLLER_STATE_TOPIC: [f"state {k}" for k in ks if k % 10 == 0],
     }
 
@@ -76,8 +79,8 @@ def key(topic: str, msg) -> object:
         return float(msg.wrench.force.z)
     if topic == names.JOINT_STATES_TOPIC:
         return float(msg.position[2])
-    if topic == names.JOINT_COMMAND_TOPIC:
-        return float(msg.effort[0])
+    if topic == names.JOINT_TRAJECTORY_TOPIC:
+        return float(msg.points[0].effort[0])
     return msg.data
 
 

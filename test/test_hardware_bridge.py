@@ -34,8 +34,7 @@ def effort(hip_nm: float, knee_nm: float) -> ActuatorSetpoint:
 def run(backend, setpoint: ActuatorSetpoint, duration_s: float) -> None:
     deadline = time.monotonic() + duration_s
     while time.monotonic() < deadline:
-        backend.write(setpoint)
-        backend.advance(0.001)
+        backend.advance(0.001, setpoint)
         time.sleep(0.001)
 
 
@@ -187,11 +186,10 @@ def test_config_files_hold_only_valid_declared_parameters(name: str) -> None:
 @pytest.mark.ros
 @pytest.mark.slow
 def test_hardware_bridge_node_streams_moves_and_flags_a_lost_stream(start_node, ros_node) -> None:
-    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Header
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from qddleg_core.records import JointCommand
     from qddleg_msgs_py import names, qos
-    from qddleg_msgs_py.conversions import joint_command_to_msg
 
     fake = FakeNetFt(FakeNetFtConfig(port=0, garbage_every=50)).start()
     stopped = False
@@ -199,8 +197,10 @@ def test_hardware_bridge_node_streams_moves_and_flags_a_lost_stream(start_node, 
         node = start_node("hardware-bridge", *SIM_ARGS, "-p", f"netft_port:={fake.port}",
                           "-p", "sim_garbage_rate_hz:=50.0", "-p", "netft_stale_timeout_s:=0.5")
         states, wrenches, diagnostics = _subscribe(ros_node)
-        command_pub = ros_node.create_publisher(JointState, names.JOINT_COMMAND_TOPIC,
+        command_pub = ros_node.create_publisher(JointTrajectory, names.JOINT_TRAJECTORY_TOPIC,
                                                 qos.COMMAND_QOS)
+        heartbeat_pub = ros_node.create_publisher(Header, names.CONTROLLER_HEARTBEAT_TOPIC,
+                                                  qos.COMMAND_QOS)
         assert spin_until(ros_node, lambda: len(states) > 50, 30.0), node.output()
         # rate over one second of wall time
         states.clear()
@@ -219,11 +219,14 @@ def test_hardware_bridge_node_streams_moves_and_flags_a_lost_stream(start_node, 
         # publish until the knee has moved (discovery of our publisher by the bridge may take
         # a moment on a loaded machine; messages before it are lost)
         assert wait_for(lambda: command_pub.get_subscription_count() > 0, 5.0)
+        # a third party's effort-only trajectory for the knee alone (the hip gets no torque),
+        # started on receipt and held, kept alive by heartbeats
+        command = JointTrajectory(joint_names=["knee"])
+        command.points = [JointTrajectoryPoint(effort=[0.2])]
+        command_pub.publish(command)
         deadline = time.monotonic() + 10.0
         while time.monotonic() < deadline and states[-1][1].position[2] - knee_before < 0.05:
-            command = JointCommand(time.time(), ("knee",), np.zeros(0), np.zeros(0),
-                                   np.array([0.2]))
-            command_pub.publish(joint_command_to_msg(command))
+            heartbeat_pub.publish(Header())
             spin_until(ros_node, lambda: False, 0.01)
         knee_after = states[-1][1].position[2]
         assert knee_after - knee_before > 0.05, (knee_before, knee_after, node.output())

@@ -97,7 +97,9 @@ def test_hysteresis_ignores_noise_between_the_thresholds():
     force = np.concatenate([np.full(100, 0.0), noisy, np.full(100, 5.0)])
     flags = phases(np.arange(len(force)) * 1e-3, force, cfg)
     assert not flags[:1100].any()  # never leaves flight inside the band
-    assert flags[1100:].all()
+    confirmed = 1100 + cfg.contact_samples - 1  # the change shows once confirmed
+    assert not flags[:confirmed].any()
+    assert flags[confirmed:].all()
     # the same band while in contact never takes off
     flags = phases(np.arange(len(force)) * 1e-3, np.concatenate([np.full(100, 5.0), noisy]), cfg)
     assert flags.all()

@@ -1,4 +1,9 @@
-"""The sim bridge driven over ROS from another process (started as ``qddleg sim-bridge``)."""
+"""The sim bridge driven over ROS from another process (started as ``qddleg sim-bridge``).
+
+The probe plays the controller's part with hand-built trajectory_msgs/JointTrajectory messages
+(as a third-party client would write them: gains in ``<joint>/kp`` / ``<joint>/kd`` channels)
+and std_msgs/Header heartbeats.
+"""
 
 from __future__ import annotations
 
@@ -11,12 +16,15 @@ import pytest
 pytest.importorskip("rclpy")
 pytest.importorskip("pybullet")
 
+from builtin_interfaces.msg import Duration  # noqa: E402
 from conftest import spin_until  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Header  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
 from qddleg_core.kinematics import inverse_kinematics  # noqa: E402
 from qddleg_core.leg import config_path, load_leg_description  # noqa: E402
@@ -29,10 +37,39 @@ from qddleg_msgs_py.conversions import (  # noqa: E402
 
 pytestmark = pytest.mark.ros
 LEG = load_leg_description(config_path("leg.yaml"))
+GAINS = ["hip", "knee", "hip/kp", "knee/kp", "hip/kd", "knee/kd"]
+
+
+def point(t_s: float, positions=(), velocities=(), effort=()) -> JointTrajectoryPoint:
+    p = JointTrajectoryPoint()
+    p.positions = [float(v) for v in positions]
+    p.velocities = [float(v) for v in velocities]
+    p.effort = [float(v) for v in effort]
+    seconds = math.floor(t_s)
+    p.time_from_start = Duration(sec=int(seconds), nanosec=int(round((t_s - seconds) * 1e9)))
+    return p
+
+
+def hold(q, kp, kd, start_s: float = 0.0) -> JointTrajectory:
+    """A one-point hold of ``q`` with gains (kp, kd per joint), stamped ``start_s``."""
+    msg = JointTrajectory()
+    msg.header.stamp = time_to_msg(start_s)
+    msg.joint_names = list(GAINS)
+    msg.points = [point(0.0, [*q, *kp, *kd], [0.0] * 6, [0.0] * 6)]
+    return msg
+
+
+def efforts(times_s, hip_nm, knee_nm, start_s: float = 0.0) -> JointTrajectory:
+    """An effort-only trajectory (no gain channels: kp = kd = 0)."""
+    msg = JointTrajectory()
+    msg.header.stamp = time_to_msg(start_s)
+    msg.joint_names = ["hip", "knee"]
+    msg.points = [point(t, effort=(h, k)) for t, h, k in zip(times_s, hip_nm, knee_nm)]
+    return msg
 
 
 class Probe:
-    """Subscribes to the bridge's outputs and publishes commands."""
+    """Subscribes to the bridge's outputs; publishes trajectories and heartbeats."""
 
     def __init__(self, node) -> None:
         self.node = node
@@ -47,30 +84,35 @@ class Probe:
         node.create_subscription(Clock, names.CLOCK_TOPIC, self.clocks.append, qos.STATE_QOS)
         node.create_subscription(DiagnosticArray, names.DIAGNOSTICS_TOPIC,
                                  self.diagnostics.append, qos.STATUS_QOS)
-        self.publisher = node.create_publisher(JointState, names.JOINT_COMMAND_TOPIC,
-                                               qos.COMMAND_QOS)
+        self.trajectories = node.create_publisher(
+            JointTrajectory, names.JOINT_TRAJECTORY_TOPIC, qos.COMMAND_QOS)
+        self.heartbeats = node.create_publisher(
+            Header, names.CONTROLLER_HEARTBEAT_TOPIC, qos.COMMAND_QOS)
 
     def wait_for_bridge(self, timeout_s: float = 30.0) -> None:
-        assert spin_until(self.node, lambda: self.publisher.get_subscription_count() > 0,
-                          timeout_s), "bridge never subscribed to the command topic"
+        assert spin_until(
+            self.node,
+            lambda: self.trajectories.get_subscription_count() > 0
+            and self.heartbeats.get_subscription_count() > 0,
+            timeout_s,
+        ), "the bridge never subscribed to the command topics"
 
-    def command(self, effort, position=(), velocity=(), joint_names=("hip", "knee"),
-                stamp_s=0.0) -> None:
-        msg = JointState()
-        msg.header.stamp = time_to_msg(stamp_s)
-        msg.name = list(joint_names)
-        msg.position = [float(v) for v in position]
-        msg.velocity = [float(v) for v in velocity]
-        msg.effort = [float(v) for v in effort]
-        self.publisher.publish(msg)
+    def heartbeat(self, stamp_s: float = 0.0) -> None:
+        self.heartbeats.publish(Header(stamp=time_to_msg(stamp_s)))
+
+    def keep_alive(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.heartbeat()
+            self.spin_for(0.02)
 
     def spin_for(self, seconds: float) -> None:
         spin_until(self.node, lambda: False, seconds)
 
-    def command_status(self) -> dict[str, str] | None:
+    def status(self, suffix: str = ": commands") -> dict[str, str] | None:
         for msg in reversed(self.diagnostics):
             for status in diagnostics_from_msg(msg):
-                if status.name.endswith(": commands"):
+                if status.name.endswith(suffix):
                     return dict(status.values)
         return None
 
@@ -81,23 +123,37 @@ def bridge_args(*extra: str) -> list[str]:
             "-p", "diagnostics_rate_hz:=20.0", *extra]
 
 
-def test_bridge_moves_the_leg_times_out_rejects_bad_commands_and_resets(start_node, ros_node):
+def call(node, service: str) -> Trigger.Response:
+    client = node.create_client(Trigger, service)
+    assert client.wait_for_service(timeout_sec=5.0)
+    future = client.call_async(Trigger.Request())
+    assert spin_until(node, future.done, 5.0)
+    return future.result()
+
+
+def test_bridge_holds_with_the_gains_it_is_sent_rejects_bad_trajectories_and_times_out(
+    start_node, ros_node
+):
     bridge = start_node("sim-bridge", *bridge_args(
-        "-p", "command_mode:=impedance", "-p", "hip_kp:=30.0", "-p", "hip_kd:=0.5",
-        "-p", "knee_kp:=30.0", "-p", "knee_kd:=0.5", "-p", "command_timeout_s:=0.3",
-        "-p", "damping_duration_s:=0.5", "-p", "damping_kd:=0.2"))
+        "-p", "command_timeout_s:=0.3", "-p", "damping_duration_s:=0.5",
+        "-p", "damping_kd:=0.2"))
     probe = Probe(ros_node)
     probe.wait_for_bridge()
     assert spin_until(ros_node, lambda: len(probe.states) > 10, 10.0), bridge.output()
-    first = probe.states[-1]
-    assert list(first.name) == ["rail", "hip", "knee"]
-    assert spin_until(ros_node, lambda: bool(probe.wrenches and probe.clocks), 10.0), (
-        "a simulating backend publishes /qddleg/wrench and /clock")
+    assert list(probe.states[-1].name) == ["rail", "hip", "knee"]
+    assert spin_until(ros_node, lambda: bool(probe.wrenches), 10.0)
     assert probe.wrenches[-1].header.frame_id == "ground"
+    assert not probe.clocks, "no /clock in realtime"
 
-    # --- impedance command to a deeper crouch: the leg goes there -------------------------
+    # --- a hold of a deeper crouch, with the gains in the message: the leg goes there ------
     target_height = LEG.stand_height_m - 0.03
     target = inverse_kinematics(0.0, -target_height, LEG.thigh.length_m, LEG.shank.length_m)
+    ff = LEG.standing_torque_nm(*target)
+    msg = hold(target, (30.0, 30.0), (0.5, 0.5))
+    for p in msg.points:
+        p.effort = [float(ff[0]), float(ff[1]), 0.0, 0.0, 0.0, 0.0]
+    probe.trajectories.publish(msg)
+
     def settled() -> bool:
         recent = probe.states[-50:]
         return len(recent) == 50 and all(max(map(abs, m.velocity)) < 0.02 for m in recent)
@@ -106,15 +162,15 @@ def test_bridge_moves_the_leg_times_out_rejects_bad_commands_and_resets(start_no
     probe.states.clear()
     while time.monotonic() < started + 8.0 and not (time.monotonic() > started + 1.0
                                                     and settled()):
-        probe.command(effort=(0.0, 0.0), position=target, velocity=(0.0, 0.0))
-        probe.spin_for(0.01)
+        probe.keep_alive(0.05)
     assert settled(), "the leg did not settle at the commanded pose"
     state = probe.states[-1]
     assert state.position[1:] == pytest.approx(target, abs=0.05)
-    # the hip height follows the kinematics of the commanded pose (foot on the ground)
     assert state.position[0] == pytest.approx(target_height, abs=0.01)
-    weight = LEG.total_mass_kg * 9.81
-    # wrenches stamped after the settled state (their queue may lag behind on a loaded machine)
+    # effort reports the applied torque: the law with the message's gains (the bridge has none)
+    expected = ff + 30.0 * (np.array(target) - np.array(state.position[1:])) - 0.5 * np.array(
+        state.velocity[1:])
+    assert np.array(state.effort[1:]) == pytest.approx(expected, abs=0.05)
     settled_stamp = time_from_msg(state.header.stamp)
 
     def fresh_wrenches() -> list:
@@ -122,146 +178,196 @@ def test_bridge_moves_the_leg_times_out_rejects_bad_commands_and_resets(start_no
 
     deadline = time.monotonic() + 5.0
     while len(fresh_wrenches()) < 20 and time.monotonic() < deadline:
-        probe.command(effort=(0.0, 0.0), position=target, velocity=(0.0, 0.0))
-        probe.spin_for(0.01)
-    recent = [msg.wrench.force.z for msg in fresh_wrenches()[:20]]
-    assert float(np.mean(recent)) == pytest.approx(weight, rel=0.02)
-    # effort reports the applied impedance torque: kp (q_des - q) - kd qd
-    expected = 30.0 * (np.array(target) - np.array(state.position[1:])) - 0.5 * np.array(
-        state.velocity[1:])
-    assert np.array(state.effort[1:]) == pytest.approx(expected, abs=0.05)
-    probe.command(effort=(0.0, 0.0), position=target, velocity=(0.0, 0.0))
-    assert spin_until(ros_node, lambda: probe.command_status()["phase"] == "active", 5.0)
+        probe.keep_alive(0.05)
+    recent = [msg.wrench for msg in fresh_wrenches()[:20]]
+    weight = LEG.total_mass_kg * 9.81
+    assert float(np.mean([w.force.z for w in recent])) == pytest.approx(weight, rel=0.02)
+    assert spin_until(ros_node, lambda: probe.status()["phase"] == "active", 5.0)
 
-    # --- bad commands: rejected, counted, never applied, node keeps running --------------
-    before = int(probe.command_status()["rejected"])
-    probe.command(effort=(math.nan, 0.0), position=target, velocity=(0.0, 0.0))
-    probe.command(effort=(0.0, 0.0), joint_names=("hip", "ankle"))
-    probe.command(effort=(0.0,), joint_names=("hip", "knee"))
-    probe.command(effort=(0.0, 0.0), position=(0.0,), joint_names=("hip", "knee"))
+    # --- bad trajectories: rejected, counted, never applied, node keeps running ----------
+    before = int(probe.status()["rejected"])
+    bad = []
+    nan = hold(target, (30.0, 30.0), (0.5, 0.5))
+    nan.points[0].positions[0] = math.nan
+    bad.append(nan)
+    unknown = hold(target, (30.0, 30.0), (0.5, 0.5))
+    unknown.joint_names[0] = "ankle"
+    bad.append(unknown)
+    ragged = hold(target, (30.0, 30.0), (0.5, 0.5))
+    ragged.points[0].velocities = [0.0]
+    bad.append(ragged)
+    no_positions = hold(target, (30.0, 30.0), (0.5, 0.5))
+    no_positions.points[0].positions = []
+    bad.append(no_positions)
+    too_stiff = hold(target, (3000.0, 30.0), (0.5, 0.5))
+    bad.append(too_stiff)
+    backwards = efforts([0.2, 0.1], [0.0, 0.0], [0.0, 0.0])
+    bad.append(backwards)
+    for msg in bad:
+        probe.trajectories.publish(msg)
     assert spin_until(
-        ros_node, lambda: int(probe.command_status()["rejected"]) >= before + 4, 10.0
-    ), probe.command_status()
-    status = probe.command_status()
-    assert "position has 1 values" in status["last_rejection"]
+        ros_node, lambda: int(probe.status()["rejected"]) >= before + len(bad), 10.0
+    ), probe.status()
+    assert "time_from_start must increase" in probe.status()["last_rejection"]
+    assert probe.status()["phase"] == "active"
     assert bridge.alive()
 
-    # --- stop commanding: damping, then zero torque ----------------------------------------
+    # --- the controller falls silent: damping, then zero torque (monotonic clock) --------
     probe.states.clear()
-    assert spin_until(ros_node, lambda: probe.command_status()["phase"] == "damping", 10.0)
-    assert spin_until(ros_node, lambda: probe.command_status()["phase"] == "zero", 10.0)
-    assert int(probe.command_status()["stale"]) >= 1
-    # states queued behind the diagnostics (a loaded machine) may predate the switches: read
-    # on until the zero-torque states arrive, so the whole damping window has been received
+    assert spin_until(ros_node, lambda: probe.status()["phase"] == "damping", 10.0)
+    assert spin_until(ros_node, lambda: probe.status()["phase"] == "zero", 10.0)
+    assert int(probe.status()["stale"]) >= 1
     assert spin_until(ros_node, lambda: list(probe.states[-1].effort) == [0.0] * 3, 10.0)
     damped = [m for m in probe.states
               if np.allclose(m.effort[1:], -0.2 * np.array(m.velocity[1:]), atol=0.01)
               and np.any(np.abs(m.velocity[1:]) > 0.05)]
     assert damped, "no state showed the damping law tau = -damping_kd qd"
-    probe.states.clear()
-    probe.spin_for(0.2)
-    assert len(probe.states) > 5
-    assert all(list(msg.effort) == [0.0] * 3 for msg in probe.states)
+    # a heartbeat alone does not leave zero torque; a new trajectory does
+    probe.keep_alive(0.3)
+    assert probe.status()["phase"] == "zero"
+    probe.trajectories.publish(hold(target, (30.0, 30.0), (0.5, 0.5)))
+    assert spin_until(ros_node, lambda: probe.status()["phase"] == "active", 5.0)
 
     # --- reset (its pose is checked in the lockstep test, where nothing moves after it) -----
-    client = ros_node.create_client(Trigger, names.RESET_SERVICE)
-    assert client.wait_for_service(timeout_sec=5.0)
-    future = client.call_async(Trigger.Request())
-    assert spin_until(ros_node, future.done, 5.0)
-    assert future.result().success, future.result().message
+    assert call(ros_node, names.RESET_SERVICE).success
+    assert spin_until(ros_node, lambda: probe.status()["phase"] == "idle", 5.0)
     assert bridge.alive()
     assert "Traceback" not in bridge.output()
 
 
-def test_lockstep_advances_only_when_commanded(start_node, ros_node):
+def test_trajectories_run_on_the_bridge_clock_and_late_ones_start_whole(start_node, ros_node):
+    """Fake backend (independent joint inertias): effort-only trajectories, so the applied
+    torque in the joint states is the trajectory's own feed-forward at each stamp."""
+    bridge = start_node("sim-bridge", "--ros-args", "-p", "backend:=fake",
+                        "-p", "diagnostics_rate_hz:=20.0", "-p", "command_timeout_s:=5.0")
+    probe = Probe(ros_node)
+    probe.wait_for_bridge()
+    assert spin_until(ros_node, lambda: len(probe.states) > 5, 10.0), bridge.output()
+    now = time_from_msg(probe.states[-1].header.stamp)
+    start = now + 0.5  # on the bridge's clock: its state stamps
+    ramp = efforts([0.0, 0.2], [0.0, 0.0], [0.0, 0.2], start_s=start)
+    probe.trajectories.publish(ramp)
+    assert spin_until(
+        ros_node,
+        lambda: probe.states and time_from_msg(probe.states[-1].header.stamp) > start + 0.4,
+        10.0,
+    )
+    samples = [(time_from_msg(m.header.stamp), m.effort[2]) for m in probe.states]
+    before = [e for t, e in samples if now < t < start - 0.002]
+    assert before and all(e == 0.0 for e in before)  # idle (zero torque) until its start
+    during = [(t, e) for t, e in samples if start + 0.005 < t < start + 0.195]
+    assert len(during) > 100
+    # the state's effort was applied in the physics step before its stamp (0.25 ms at 4 kHz)
+    for t, e in during:
+        assert e == pytest.approx((t - 2.5e-4 - start), abs=2e-4)
+    after = [e for t, e in samples if t > start + 0.21]
+    assert after and all(e == pytest.approx(0.2) for e in after)  # the last point held
+    assert probe.status()["late"] == "0"
+
+    # a trajectory whose start is 0.3 s in the past: it starts on arrival, whole
+    now = time_from_msg(probe.states[-1].header.stamp)
+    probe.states.clear()
+    late = efforts([0.0, 0.2], [0.0, 0.0], [-0.2, 0.0], start_s=now - 0.3)
+    probe.trajectories.publish(late)
+    assert spin_until(ros_node, lambda: probe.status()["late"] == "1", 5.0)
+    assert float(probe.status()["max_late_ms"]) >= 300.0
+    assert spin_until(
+        ros_node,
+        lambda: probe.states and time_from_msg(probe.states[-1].header.stamp) > now + 0.5,
+        10.0,
+    )
+    efforts_seen = [m.effort[2] for m in probe.states if time_from_msg(m.header.stamp) > now]
+    started = [e for e in efforts_seen if e != 0.2]
+    # whole: from -0.2 N m (its first point) through the ramp to 0, not from 0.3 s into it
+    assert min(started) == pytest.approx(-0.2, abs=0.01)
+    assert efforts_seen[-1] == pytest.approx(0.0)
+    assert "arrived" in bridge.output() and bridge.alive()
+
+
+def test_lockstep_advances_only_when_answered_and_damps_a_lost_controller(
+    start_node, ros_node
+):
     bridge = start_node("sim-bridge", *bridge_args(
-        "-p", "timing:=lockstep", "-p", "lockstep_timeout_s:=60.0",
-        "-p", "publish_rate_hz:=1000.0"))
+        "-p", "timing:=lockstep", "-p", "lockstep_timeout_s:=1.0",
+        "-p", "publish_rate_hz:=1000.0", "-p", "damping_duration_s:=60.0"))
     probe = Probe(ros_node)
     probe.wait_for_bridge()
     probe.spin_for(0.3)
-    # the t = 0 state may have gone out before we matched; nothing else comes uncommanded
+    # the t = 0 state may have gone out before we matched; nothing else comes unanswered
     assert all(time_from_msg(msg.header.stamp) == 0.0 for msg in probe.states)
-    assert len(probe.states) <= 1
     initial = len(probe.states)
-    stamp = 0.0
-    for k in range(1, 51):
-        probe.command(effort=(0.0, 0.3), stamp_s=stamp)
-        assert spin_until(ros_node, lambda k=k: len(probe.states) >= initial + k, 5.0), (
-            bridge.output())
+    stand = inverse_kinematics(0.0, -LEG.stand_height_m, LEG.thigh.length_m, LEG.shank.length_m)
+    probe.trajectories.publish(hold(stand, (30.0, 30.0), (0.5, 0.5)))  # zero stamp: answers
+    assert spin_until(ros_node, lambda: len(probe.states) >= initial + 1, 5.0), bridge.output()
+    for k in range(2, 51):
         stamp = time_from_msg(probe.states[-1].header.stamp)
-        assert stamp == pytest.approx(k * 1e-3, abs=1e-9)
-    # an old-stamped command is applied but does not advance time
-    probe.command(effort=(0.0, 0.3), stamp_s=stamp - 1e-3)
-    probe.spin_for(0.4)
+        probe.heartbeat(stamp)
+        assert spin_until(ros_node, lambda k=k: len(probe.states) >= initial + k, 5.0)
+        assert time_from_msg(probe.states[-1].header.stamp) == pytest.approx(k * 1e-3, abs=1e-9)
+    # a heartbeat for an older state does not advance time
+    probe.heartbeat(time_from_msg(probe.states[-1].header.stamp) - 1e-3)
+    probe.spin_for(0.3)
     assert len(probe.states) == initial + 50
     assert time_from_msg(probe.clocks[-1].clock) == pytest.approx(0.05, abs=1e-9)
-    # the commanded knee torque acted: the knee accelerated in the torque's direction
-    knee_velocity = [msg.velocity[2] for msg in probe.states]
-    assert knee_velocity[-1] > knee_velocity[0]
-    assert probe.states[-1].effort[2] == pytest.approx(0.3)
-    moved = probe.states[-1]
 
     # reset: the start pose is published at once, at the same stamp, and time stays put
-    client = ros_node.create_client(Trigger, names.RESET_SERVICE)
-    assert client.wait_for_service(timeout_sec=5.0)
-    future = client.call_async(Trigger.Request())
-    assert spin_until(ros_node, future.done, 5.0)
-    assert future.result().success, future.result().message
+    assert call(ros_node, names.RESET_SERVICE).success
     assert spin_until(ros_node, lambda: len(probe.states) == initial + 51, 5.0)
     after = probe.states[-1]
-    stand = inverse_kinematics(0.0, -LEG.stand_height_m, LEG.thigh.length_m, LEG.shank.length_m)
     assert time_from_msg(after.header.stamp) == pytest.approx(0.05, abs=1e-9)
     assert after.position[0] == pytest.approx(LEG.stand_height_m, abs=1e-9)
     assert after.position[1:] == pytest.approx(stand, abs=1e-6)
-    assert list(after.velocity) == [0.0, 0.0, 0.0]
     assert list(after.effort) == [0.0, 0.0, 0.0]
-    assert moved.velocity[2] != 0.0
+
+    # the controller answered before and now falls silent: after lockstep_timeout_s of wall
+    # time it is lost -- damping at once, and time runs at the wall clock's pace
+    probe.trajectories.publish(hold(stand, (30.0, 30.0), (0.5, 0.5)))
+    silent_since = time.monotonic()
+    assert spin_until(ros_node, lambda: probe.status() is not None
+                      and probe.status()["phase"] == "damping", 10.0), probe.status()
+    assert time.monotonic() - silent_since < 3.0
+    assert spin_until(ros_node, lambda: probe.status(": timing")["controller_lost"] == "True",
+                      5.0)
+    t0, w0 = time_from_msg(probe.states[-1].header.stamp), time.monotonic()
+    probe.spin_for(1.0)
+    t1, w1 = time_from_msg(probe.states[-1].header.stamp), time.monotonic()
+    assert (t1 - t0) == pytest.approx(w1 - w0, rel=0.3)
+    assert "no answer from the controller" in bridge.output()
+    # it answers again: lockstep resumes, and its new trajectory leaves the damping
+    probe.trajectories.publish(hold(stand, (30.0, 30.0), (0.5, 0.5)))
+    assert spin_until(ros_node, lambda: probe.status()["phase"] == "active", 5.0)
+    assert spin_until(ros_node, lambda: probe.status(": timing")["controller_lost"] == "False",
+                      5.0)
     assert bridge.alive()
 
 
-def test_fake_backend_serves_the_same_contract(start_node, ros_node):
+def test_the_bridge_has_no_gains_and_validates_its_parameters(start_node, ros_node):
     bridge = start_node("sim-bridge", "--ros-args", "-p", "backend:=fake",
-                        "-p", "publish_rate_hz:=200.0", "-p", "diagnostics_rate_hz:=20.0",
-                        "-p", "command_timeout_s:=2.0")
+                        "-p", "publish_rate_hz:=200.0", "-p", "diagnostics_rate_hz:=20.0")
     probe = Probe(ros_node)
     probe.wait_for_bridge()
-    deadline = time.monotonic() + 0.5
-    while time.monotonic() < deadline:
-        probe.command(effort=(0.01, 0.0))
-        probe.spin_for(0.01)
-    assert probe.states, bridge.output()
-    assert spin_until(ros_node, lambda: bool(probe.wrenches), 5.0)
-    # states queued behind (a loaded machine) may predate the first command: read on
-    assert spin_until(ros_node, lambda: probe.states[-1].effort[1] == pytest.approx(0.01), 5.0)
-    assert probe.states[-1].velocity[1] > 0.0
+    assert spin_until(ros_node, lambda: bool(probe.wrenches), 10.0), bridge.output()
     assert probe.wrenches[-1].wrench.force.z == pytest.approx(
         load_leg_description().total_mass_kg * 9.81)
-    # --- parameters at run time: bad values refused, good ones take effect ---------------
+    from rcl_interfaces.srv import ListParameters
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
 
     client = AsyncParameterClient(ros_node, "sim_bridge")
     assert client.wait_for_services(timeout_sec=5.0)
+    listing = ros_node.create_client(ListParameters, "/sim_bridge/list_parameters")
+    future = listing.call_async(ListParameters.Request())
+    assert spin_until(ros_node, future.done, 5.0)
+    declared = set(future.result().result.names)
+    assert "command_timeout_s" in declared
+    assert not {"hip_kp", "hip_kd", "knee_kp", "knee_kd", "command_mode"} & declared
 
     def set_parameters(*parameters: Parameter) -> list:
         future = client.set_parameters(list(parameters))
         assert spin_until(ros_node, future.done, 5.0)
         return list(future.result().results)
 
-    assert not set_parameters(Parameter("hip_kp", value=-1.0))[0].successful
-    assert not set_parameters(Parameter("command_mode", value="torque"))[0].successful
-    results = set_parameters(Parameter("command_mode", value="impedance"),
-                             Parameter("hip_kp", value=2.0))
-    assert all(result.successful for result in results)
-    probe.states.clear()
-    deadline = time.monotonic() + 0.3
-    while time.monotonic() < deadline:
-        probe.command(effort=(0.0, 0.0), position=(0.5, 0.0), joint_names=("hip", "knee"))
-        probe.spin_for(0.01)
-    # kp = 2 on the hip, 0 on the knee (its default), kd 0: tau_hip = 2 (0.5 - q_hip); states
-    # queued from before the switch (a loaded machine) still show the old effort: read on
-    assert spin_until(ros_node, lambda: abs(probe.states[-1].effort[1] - 0.01) > 1e-6, 5.0)
-    state = probe.states[-1]
-    assert state.effort[1] == pytest.approx(2.0 * (0.5 - state.position[1]), abs=0.02)
-    assert state.effort[2] == pytest.approx(0.0, abs=1e-12)
+    assert not set_parameters(Parameter("command_timeout_s", value=-1.0))[0].successful
+    assert not set_parameters(Parameter("damping_kd", value=math.inf))[0].successful
+    assert set_parameters(Parameter("command_timeout_s", value=0.5))[0].successful
+    assert bridge.alive()

@@ -17,7 +17,6 @@ from qddleg_core.simulation.stand import (  # noqa: E402
     ContactParameters,
     SimulatedStand,
     StandConfig,
-    _FastEnvelope,
 )
 from qddleg_core.simulation.urdf import leg_urdf  # noqa: E402
 
@@ -218,13 +217,21 @@ def test_applied_torque_never_exceeds_the_envelope():
         assert sim.clipped_steps > 0
 
 
-def test_fast_envelope_equals_the_actuator_model():
-    for leg in (LEG, LEG_KE):
-        envelope = leg.hip_actuator.envelope
-        fast = _FastEnvelope(envelope)
-        for torque in np.linspace(-30, 30, 41):
-            for speed in np.linspace(-80, 80, 33):
-                assert fast.clip(torque, speed) == pytest.approx(envelope.clip(torque, speed))
+def test_the_stand_asks_its_source_every_physics_step_at_the_step_time():
+    """A trajectory is executed at the physics rate: the source is asked once per step, at
+    the step's start, and its setpoint is what the drive law applies in that step."""
+    asked: list[float] = []
+
+    class Ramp:
+        def setpoint_at(self, time_s: float) -> ActuatorSetpoint:
+            asked.append(time_s)
+            return effort(0.0, 0.1 + time_s)
+
+    with SimulatedStand(LEG_KE) as sim:
+        sim.step(3, Ramp())
+        assert asked == pytest.approx([0.0, sim.dt_s, 2 * sim.dt_s], abs=1e-15)
+        assert sim.applied_torque_nm[1] == pytest.approx(0.1 + 2 * sim.dt_s)
+        assert sim.requested_torque_nm[1] == pytest.approx(0.1 + 2 * sim.dt_s)
 
 
 def test_energy_bookkeeping_of_a_drop_without_damping():
@@ -288,12 +295,13 @@ def test_pybullet_backend_steps_whole_physics_steps_and_carries_the_remainder():
     from qddleg_core.simulation.pybullet_backend import create_backend
 
     backend = create_backend({"physics_rate_hz": 4000.0, "reflected_inertia": False}, LEG)
+    zero = ActuatorSetpoint.zero_torque()
     try:
-        backend.advance(0.0011)  # 4 steps, 0.1 ms carried
+        backend.advance(0.0011, zero)  # 4 steps, 0.1 ms carried
         assert backend.stand.step_count == 4
-        backend.advance(0.0011)  # 0.1 + 1.1 ms = 4 steps + 0.2 ms
+        backend.advance(0.0011, zero)  # 0.1 + 1.1 ms = 4 steps + 0.2 ms
         assert backend.stand.step_count == 8
-        backend.advance(0.0003)  # 0.5 ms: 2 steps
+        backend.advance(0.0003, zero)  # 0.5 ms: 2 steps
         assert backend.stand.step_count == 10
         assert backend.now_s() == pytest.approx(10 / 4000.0)
         state, wrench = backend.read()

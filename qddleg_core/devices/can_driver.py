@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from qddleg_core.backend import drive_law_nm
 from qddleg_core.devices import mit_protocol as mit
 from qddleg_core.records import HealthStatus
 
@@ -262,10 +263,15 @@ class MotorBus:
         kp: Sequence[float] | np.ndarray,
         kd: Sequence[float] | np.ndarray,
         feedforward_nm: Sequence[float] | np.ndarray,
+        host_torque_nm: Sequence[float] | np.ndarray | None = None,
     ) -> None:
         """Send one command frame per drive (joint-side setpoints in joint order).
 
-        While a fault is latched the setpoint is replaced by damping, then zero torque.
+        ``host_torque_nm`` is the drive law's torque at the newest measurement, clipped to the
+        envelope (:class:`~qddleg_core.backend.DriveLaw`): sent as a pure torque command where
+        the drive's PD fields cannot represent the setpoint (else the law's own torque at the
+        newest reply). While a fault is latched the setpoint is replaced by damping, then zero
+        torque.
         """
         if not self.enabled:
             return
@@ -276,7 +282,9 @@ class MotorBus:
         kp_j = np.asarray(kp, dtype=float).reshape(n)
         kd_j = np.asarray(kd, dtype=float).reshape(n)
         tau_ff = np.asarray(feedforward_nm, dtype=float).reshape(n)
+        host = None if host_torque_nm is None else np.asarray(host_torque_nm, float).reshape(n)
         if self.fault is not None:
+            host = None
             zeros = np.zeros(n)
             q_des, qd_des, kp_j, tau_ff = zeros, zeros, zeros, zeros
             damping = self.clock() - self.fault_at_s < self.fault_damping_duration_s
@@ -284,13 +292,14 @@ class MotorBus:
         now = self.clock()
         for index, joint in enumerate(self.joints):
             frame = self._motor_frame(index, joint, q_des[index], qd_des[index], kp_j[index],
-                                      kd_j[index], tau_ff[index])
+                                      kd_j[index], tau_ff[index],
+                                      None if host is None else float(host[index]))
             status = self.status[index]
             if self._send(joint.can_id, frame) and status.pending_since_s is None:
                 status.pending_since_s = now
 
     def _motor_frame(self, index: int, joint: JointMotorConfig, q_des: float, qd_des: float,
-                     kp: float, kd: float, tau_ff: float) -> bytes:
+                     kp: float, kd: float, tau_ff: float, host_torque: float | None) -> bytes:
         ranges = joint.ranges
         status = self.status[index]
         theta_des = joint.motor_position(q_des) if kp > 0.0 else 0.0
@@ -305,11 +314,12 @@ class MotorBus:
             and (kp == 0.0 or ranges.position_min_rad <= status.motor_position_rad
                  <= ranges.position_max_rad)
         )
-        if not in_field:  # the drive's PD law cannot represent it: evaluate it here
+        if not in_field:  # the drive's PD law cannot represent it: send the law's torque
             self.host_pd_cycles += 1
-            tau_joint = (tau_ff + kp * (q_des - status.position_rad)
-                         + kd * (qd_des - status.velocity_rad_s))
-            tau_m = joint.motor_torque(tau_joint)
+            if host_torque is None:  # used without the bridge: the law at the newest reply
+                host_torque = float(drive_law_nm(q_des, qd_des, kp, kd, tau_ff,
+                                                 status.position_rad, status.velocity_rad_s))
+            tau_m = joint.motor_torque(host_torque)
             theta_des, omega_des, kp_m, kd_m = 0.0, 0.0, 0.0, 0.0
         if not ranges.torque_min_nm <= tau_m <= ranges.torque_max_nm:
             status.torque_saturations += 1

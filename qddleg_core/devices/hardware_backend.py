@@ -1,10 +1,16 @@
 """The bridge's ``hardware`` LegBackend: two MIT CAN drives (hip, knee) and an ATI Net F/T.
 
-* :meth:`HardwareBackend.write` stores the setpoint; :meth:`~HardwareBackend.advance` services
-  the devices and returns at once: drain CAN replies, check timeouts, send one command frame
-  per drive (impedance gains go to the drive, scaled through the gear; see
-  :mod:`.can_driver`), drain the F/T socket. :meth:`~HardwareBackend.read` returns the newest
+* :meth:`~HardwareBackend.advance` services the devices once and returns at once: drain CAN
+  replies, check timeouts, ask the setpoint source for the setpoint now, evaluate the drive law
+  (:class:`~qddleg_core.backend.DriveLaw`, the envelope clip of every backend) at the newest
+  measurement, send one command frame per drive, drain the F/T socket. The drive runs the PD
+  part itself at its own rate (gains scaled through the gear, see :mod:`.can_driver`); where
+  the envelope cuts the law's torque, the feed-forward sent is lowered by the cut, so that the
+  drive's law at the measured state gives exactly the clipped torque (between two cycles the
+  drive's PD responds to the motion since). :meth:`~HardwareBackend.read` returns the newest
   state; nothing blocks.
+* Clock: :class:`~qddleg_core.clock.SteadyWallClock` -- wall-aligned at start, monotonic after
+  (stamps, the trajectory schedule and every timeout never jump with the system clock).
 * Rail position (hip height): the thesis's stand has a rail but does not describe a rail
   encoder, so the backend derives the hip height from the leg kinematics assuming the foot is
   on the ground: ``z = -p_z(q)`` and ``z_dot = -J_z(q) q_dot`` (eq. 2.9). The estimate is exact
@@ -29,7 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from qddleg_core.backend import ActuatorSetpoint
+from qddleg_core.backend import DriveLaw, SetpointSource
+from qddleg_core.clock import SteadyWallClock
 from qddleg_core.devices import can_driver
 from qddleg_core.devices.mit_protocol import load_mit_presets
 from qddleg_core.devices.netft import NetFtClient
@@ -120,11 +127,13 @@ class HardwareBackend:
         self.ft_origin_m = np.zeros(3) if ft_origin_m is None else np.asarray(ft_origin_m, float)
         self.contact_force_n = float(contact_force_n)
         self._tare_pending = bool(tare_on_start)
-        self._setpoint = ActuatorSetpoint.zero_torque()
+        self.drive = DriveLaw((leg.hip_actuator.envelope, leg.knee_actuator.envelope))
+        self.requested_torque_nm = np.zeros(2)
+        self.applied_torque_nm = np.zeros(2)
         self.cycles = 0
         self.max_service_s = 0.0
         self._closed = False
-        self._wall_minus_mono = time.time() - time.monotonic()
+        self._clock = SteadyWallClock()
         self._wrench_cache: tuple[Any, WrenchSample] | None = None
         self.motors.enable(set_zero=set_zero_on_start)
         if self.ft is not None:
@@ -132,24 +141,26 @@ class HardwareBackend:
 
     # --- LegBackend ---------------------------------------------------------------------
     def now_s(self) -> float:
-        """Wall-clock time (s): the real stand's time passes by itself."""
-        return time.time()
+        """The stand's clock (s): wall-aligned monotonic time (time passes by itself)."""
+        return self._clock.now_s()
 
-    def write(self, setpoint: ActuatorSetpoint) -> None:
-        """Use ``setpoint`` from the next :meth:`advance` on."""
-        self._setpoint = setpoint
-
-    def advance(self, duration_s: float) -> None:
-        """Service the devices once and return (time passes by itself)."""
+    def advance(self, duration_s: float, source: SetpointSource) -> None:
+        """Service the devices once, commanding ``source``'s setpoint now; return at once."""
         del duration_s
         started = time.perf_counter()
         pumped = None if self.simulator_threaded else self.simulator
         if pumped is not None:
             pumped.pump()  # frames sent since the last cycle (e.g. enter motor mode)
         self.motors.poll()
-        s = self._setpoint
+        s = source.setpoint_at(self.now_s())
+        requested, applied = self.drive.torques_nm(
+            s, self.motors.positions().tolist(), self.motors.velocities().tolist()
+        )
+        cut = np.array(applied) - np.array(requested)  # zero unless the envelope clipped
+        self.requested_torque_nm = np.array(requested)
+        self.applied_torque_nm = np.array(applied)
         self.motors.command(s.position_rad, s.velocity_rad_s, s.kp_nm_per_rad,
-                            s.kd_nm_s_per_rad, s.feedforward_nm)
+                            s.kd_nm_s_per_rad, s.feedforward_nm + cut, host_torque_nm=applied)
         if pumped is not None:
             pumped.pump()  # the simulated drives answer within this cycle
             self.motors.poll()
@@ -190,13 +201,12 @@ class HardwareBackend:
         if self._wrench_cache is None or self._wrench_cache[0] is not sample:
             force, torque = ground_reaction(sample.force_n, sample.torque_nm, self.ft_rotation,
                                             self.ft_origin_m)
-            stamp = sample.received_s + self._wall_minus_mono
+            stamp = self._clock.from_monotonic_s(sample.received_s)
             self._wrench_cache = (sample, WrenchSample(stamp, force, torque))
         return self._wrench_cache[1]
 
     def reset(self) -> None:
         """Clear a latched motor fault and re-enter motor mode (the leg is not moved)."""
-        self._setpoint = ActuatorSetpoint.zero_torque()
         self.motors.reset_fault()
 
     def tare(self) -> bool:

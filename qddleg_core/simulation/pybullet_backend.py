@@ -6,7 +6,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from qddleg_core.backend import ActuatorSetpoint
+from qddleg_core.backend import SetpointSource
 from qddleg_core.leg import LegDescription
 from qddleg_core.records import HealthStatus, LegState, WrenchSample
 from qddleg_core.simulation.stand import ContactParameters, SimulatedStand, StandConfig
@@ -26,16 +26,13 @@ class PybulletBackend:
         """Joint state (effort = applied torque) and the ground wrench now."""
         return self.stand.state(), self.stand.wrench()
 
-    def write(self, setpoint: ActuatorSetpoint) -> None:
-        """Use ``setpoint`` from the next physics step on."""
-        self.stand.set_setpoint(setpoint)
-
-    def advance(self, duration_s: float) -> None:
-        """Step the physics by ``duration_s`` (whole steps; the remainder carries over)."""
+    def advance(self, duration_s: float, source: SetpointSource) -> None:
+        """Step the physics by ``duration_s`` (whole steps; the remainder carries over), asking
+        ``source`` for the setpoint every physics step."""
         total = duration_s + self._remainder_s
         steps = int(math.floor(total / self.stand.dt_s + 1e-9))
         self._remainder_s = total - steps * self.stand.dt_s
-        self.stand.step(steps)
+        self.stand.step(steps, source)
 
     def now_s(self) -> float:
         """Simulated time (s)."""

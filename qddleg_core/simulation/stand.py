@@ -1,10 +1,12 @@
 """The test stand of thesis Figure 2.1 (c) in pybullet: the leg on a vertical rail, torque-driven.
 
 :class:`SimulatedStand` is ROS-free. Each physics step (4 kHz by default, the thesis's control
-rate) it reads the hip and knee states, evaluates the current
-:class:`~qddleg_core.backend.ActuatorSetpoint` law ``tau = tau_ff + kp (q_des - q) +
-kd (qd_des - qd)``, clips it to each joint's :class:`~qddleg_core.actuator.TorqueSpeedEnvelope`
-at the current speed and sends it with ``TORQUE_CONTROL`` (which lasts one step in pybullet).
+rate) it reads the hip and knee states, asks its setpoint source (the bridge's trajectory
+scheduler, or one fixed :class:`~qddleg_core.backend.ActuatorSetpoint`) for the setpoint at the
+step's time, evaluates it with :class:`~qddleg_core.backend.DriveLaw` -- the drive law
+``tau = tau_ff + kp (q_des - q) + kd (qd_des - qd)`` clipped to each joint's torque-speed
+envelope at the current speed, the same law every backend applies -- and sends the torque with
+``TORQUE_CONTROL`` (which lasts one step in pybullet).
 
 pybullet facts this module works around (measured on this machine):
 
@@ -41,8 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from qddleg_core import GRAVITY_M_S2
-from qddleg_core.actuator import TorqueSpeedEnvelope
-from qddleg_core.backend import ActuatorSetpoint, FloatArray
+from qddleg_core.backend import ActuatorSetpoint, DriveLaw, FloatArray, SetpointSource
 from qddleg_core.errors import ConfigError
 from qddleg_core.kinematics import inverse_kinematics
 from qddleg_core.leg import LegDescription
@@ -157,26 +158,6 @@ class StandConfig:
             )
 
 
-class _FastEnvelope:
-    """Scalar re-implementation of :meth:`TorqueSpeedEnvelope.clip` (numpy is slow per call)."""
-
-    def __init__(self, envelope: TorqueSpeedEnvelope) -> None:
-        self.peak = envelope.peak_torque_nm
-        self.stall = envelope.stall_torque_nm
-        self.speed = envelope.no_load_speed_rad_s
-        self.box = envelope.kind == "box"
-
-    def clip(self, torque_nm: float, speed_rad_s: float) -> float:
-        if torque_nm * speed_rad_s < 0.0:  # braking: the current limit alone
-            limit = self.peak
-        elif self.box:
-            limit = self.peak if abs(speed_rad_s) <= self.speed else 0.0
-        else:
-            line = self.stall * (1.0 - abs(speed_rad_s) / self.speed)
-            limit = max(0.0, min(self.peak, line))
-        return max(-limit, min(limit, torque_nm))
-
-
 class SimulatedStand:
     """The leg on its rail in a private pybullet DIRECT (or GUI) client.
 
@@ -263,17 +244,15 @@ class SimulatedStand:
                 kwargs["contactStiffness"] = contact.contact_stiffness_n_per_m
                 kwargs["contactDamping"] = contact.contact_damping_n_s_per_m
             p.changeDynamics(body, link, physicsClientId=cid, **kwargs)
-        self._envelopes = [
-            _FastEnvelope(leg.hip_actuator.envelope),
-            _FastEnvelope(leg.knee_actuator.envelope),
-        ]
+        self.drive = DriveLaw(
+            (leg.hip_actuator.envelope, leg.knee_actuator.envelope),
+            clip_to_envelope=self.config.clip_to_envelope,
+        )
         self._setpoint = ActuatorSetpoint.zero_torque()
-        self._law = self._setpoint_tuple(self._setpoint)
         self.applied_torque_nm = np.zeros(2)
         self.requested_torque_nm = np.zeros(2)
         self.step_count = 0
         self.time_s = 0.0
-        self.clipped_steps = 0
         self.reset()
 
     # --- setup ------------------------------------------------------------------------------
@@ -316,47 +295,33 @@ class SimulatedStand:
         self.requested_torque_nm = np.zeros(2)
 
     def set_setpoint(self, setpoint: ActuatorSetpoint) -> None:
-        """Use ``setpoint``'s law from the next physics step on."""
+        """Use ``setpoint`` (a constant source) from the next physics step on."""
         self._setpoint = setpoint
-        self._law = self._setpoint_tuple(setpoint)
 
-    @staticmethod
-    def _setpoint_tuple(setpoint: ActuatorSetpoint) -> tuple[tuple[float, ...], ...]:
-        return tuple(
-            tuple(float(v) for v in getattr(setpoint, name))
-            for name in (
-                "position_rad",
-                "velocity_rad_s",
-                "kp_nm_per_rad",
-                "kd_nm_s_per_rad",
-                "feedforward_nm",
-            )
-        )
+    @property
+    def clipped_steps(self) -> int:
+        """Physics steps in which the envelope cut the requested torque."""
+        return self.drive.clipped_evaluations
 
     # --- stepping ---------------------------------------------------------------------------
 
-    def step(self, steps: int = 1) -> None:
-        """Advance ``steps`` physics steps, evaluating the torque law before each."""
+    def step(self, steps: int = 1, source: SetpointSource | None = None) -> None:
+        """Advance ``steps`` physics steps; before each, ask ``source`` (default: the setpoint
+        of :meth:`set_setpoint`) for the setpoint at the step's start time and apply it
+        through the drive law (:class:`~qddleg_core.backend.DriveLaw`)."""
         p, cid, body = self._p, self.client, self.body
-        q_des, qd_des, kp, kd, ff = self._law
-        clip = self.config.clip_to_envelope
-        envelopes = self._envelopes
+        source = source if source is not None else self._setpoint
+        drive = self.drive
         actuated = self._actuated
         torque_mode = p.TORQUE_CONTROL
-        applied = [0.0, 0.0]
-        requested = [0.0, 0.0]
+        requested: tuple[float, float] = (0.0, 0.0)
+        applied: tuple[float, float] = (0.0, 0.0)
         for _ in range(steps):
             states = p.getJointStates(body, actuated, physicsClientId=cid)
-            for j in (0, 1):
-                q, qd = states[j][0], states[j][1]
-                tau = ff[j] + kp[j] * (q_des[j] - q) + kd[j] * (qd_des[j] - qd)
-                requested[j] = tau
-                if clip:
-                    clipped = envelopes[j].clip(tau, qd)
-                    if clipped != tau:
-                        self.clipped_steps += 1
-                    tau = clipped
-                applied[j] = tau
+            setpoint = source.setpoint_at(self.step_count * self.dt_s)
+            requested, applied = drive.torques_nm(
+                setpoint, (states[0][0], states[1][0]), (states[0][1], states[1][1])
+            )
             p.setJointMotorControlArray(
                 body, actuated, torque_mode, forces=applied, physicsClientId=cid
             )

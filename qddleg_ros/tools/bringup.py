@@ -9,7 +9,8 @@ process is left behind.
 
 Sets: ``sim`` = optimiser, sim-bridge, controller, force-logger; ``hardware`` = optimiser,
 hardware-bridge, controller, force-logger. ``--timing lockstep`` runs the bridge in lockstep
-and the controller with ``use_sim_time`` and ``control_trigger: state``.
+and the controller with ``timing: lockstep`` (one answer per joint state) and ``use_sim_time``.
+The controller owns every gain (they travel with its setpoints): the bridge gets none.
 """
 
 from __future__ import annotations
@@ -40,8 +41,6 @@ SETS = {
     "sim": ("optimiser", "sim-bridge", "controller", "force-logger"),
     "hardware": ("optimiser", "hardware-bridge", "controller", "force-logger"),
 }
-BRIDGE_GAINS = {"hip_kp": 30.0, "knee_kp": 30.0, "hip_kd": 0.3, "knee_kd": 0.3}
-"""Impedance gains given to the bridge (and mirrored to the controller's bridge_kp/kd)."""
 
 
 def _format(value: Any) -> str:
@@ -74,7 +73,7 @@ class NodeSpec:
 def node_set(
     kind: str,
     leg_description: str | None = None,
-    command_mode: str = "effort",
+    command_mode: str = "impedance",
     timing: str = "realtime",
     skip: Iterable[str] = (),
     extra: dict[str, dict[str, Any]] | None = None,
@@ -102,20 +101,18 @@ def node_set(
             raise ValueError(f"parameter file {chosen!r} for {subcommand} not found")
         overrides: dict[str, Any] = {}
         if subcommand.endswith("bridge"):
-            overrides["command_mode"] = command_mode
-            overrides.update(BRIDGE_GAINS)
             if subcommand == "sim-bridge":
                 overrides["timing"] = timing
             if leg_description:
                 overrides["leg_description"] = leg_description
         elif subcommand == "controller":
             overrides["command_mode"] = command_mode
-            overrides["bridge_kp"] = [BRIDGE_GAINS["hip_kp"], BRIDGE_GAINS["knee_kp"]]
-            overrides["bridge_kd"] = [BRIDGE_GAINS["hip_kd"], BRIDGE_GAINS["knee_kd"]]
-            overrides["control_trigger"] = "state" if lockstep else "timer"
+            overrides["timing"] = timing
+            if kind == "hardware":
+                overrides["rail_is_measured"] = False  # the rail height comes from kinematics
             if lockstep:
                 # Wall-time staleness must allow for a slow lockstep step (the optimiser solving
-                # on the same two cores): the bridge waits for the command anyway.
+                # on the same two cores): the bridge waits for the controller anyway.
                 overrides["state_timeout_s"] = 2.0
             if leg_description:
                 overrides["leg_description"] = leg_description

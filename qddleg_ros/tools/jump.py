@@ -1,23 +1,23 @@
 """``qddleg jump``: the main job -- optimise, jump on the simulated stand, land, stand, report.
 
 Steps: bring up optimiser, sim bridge, controller and force logger as processes
-(:mod:`qddleg_ros.tools.bringup`); start a bag; solve the knee-extensor plan at the thesis's
-limits (9.7 N m, 37 rad/s); wait until the controller holds the plan and stands; call
-``/qddleg/jump``; wait for ``stand`` again; close the bag; compare predicted with achieved
-(apex of the carriage, take-off velocity, stance time, peak ground force), write the figures
+(:mod:`qddleg_ros.tools.bringup`); start a bag; in realtime timing reset the stand; then for
+each of ``--jumps`` jumps: bring the controller to the stand pose (enabling it where needed,
+bounded by ``--stand-timeout``, with progress lines), call ``/qddleg/optimise`` (the plan
+reaches the controller from the optimiser's own topic), call ``/qddleg/jump``, wait for
+``stand`` again; close the bag; compare predicted (the service's reply) with achieved (apex
+of the carriage, take-off velocity, stance time, peak ground force) per jump, write the figures
 (``jump.png`` here, plus the report tool's figures from the bag) and, with ``--json``, the
-summary.
+summary. Output paths are checked before anything starts.
 
 ``--stand knee_extensor`` (default) uses ``config/leg_knee_extensor.yaml``, the stand built to
-the plan's assumptions: the achieved apex and take-off speed must be within 10 % of the plan
-(exit code 1 otherwise).
+the plan's assumptions, with the thesis's limits (9.7 N m, 37 rad/s): every jump's apex and
+take-off speed must be within 10 % of the plan (exit code 1 otherwise).
 
-``--stand realistic`` uses ``config/leg.yaml``: the thesis plan exceeds that motor's
-torque-speed line, so the controller refuses it; the tool then re-plans with the detailed-leg
-optimiser (default; link masses, rotor inertia, the motor's line), or with
-``--realistic-planner box`` the knee-extensor model under the largest box inside the line, or
-with ``--realistic-planner clipped`` runs the thesis plan with its torques cut to the line, and
-reports the gap to the executed plan and to the thesis plan.
+``--stand realistic`` uses ``config/leg.yaml``, whose motor line the thesis's box exceeds: the
+optimiser service plans with its detailed-leg model (default: link masses, rotor inertia, the
+motor's line), or with ``--realistic-planner box`` with the knee-extensor model under the
+largest box inside the line. The tool never publishes a plan itself.
 """
 
 from __future__ import annotations
@@ -37,9 +37,10 @@ from typing import Any
 import numpy as np
 
 from qddleg_core import GRAVITY_M_S2
-from qddleg_core.controller import PlanTrajectory
+from qddleg_core.controller import plan_trajectory
 from qddleg_core.leg import LegDescription, config_path, load_leg_description
 from qddleg_core.plan import JumpPlan
+from qddleg_core.trajectory import TrajectoryPlayer
 from qddleg_ros.tools.bringup import ProcessSet, default_command_mode, node_set
 
 THESIS_TAU_MAX_NM = 9.7
@@ -57,6 +58,7 @@ class Monitor:
 
     def __init__(self) -> None:
         import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import WrenchStamped
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -75,7 +77,7 @@ class Monitor:
         self.wrenches: list[tuple[float, float, float]] = []
         self.controller: list[dict[str, Any]] = []
         self.plan: JumpPlan | None = None
-        self._plan_pub: Any = None
+        self.bridge_status: dict[str, str] = {}
         self.node.create_subscription(
             JointState, names.JOINT_STATES_TOPIC, self._on_state, qos.RECORDER_QOS
         )
@@ -87,6 +89,9 @@ class Monitor:
         )
         self.node.create_subscription(
             JointTrajectory, names.JUMP_PLAN_TOPIC, self._on_plan, qos.PLAN_QOS
+        )
+        self.node.create_subscription(
+            DiagnosticArray, names.DIAGNOSTICS_TOPIC, self._on_diagnostics, qos.STATUS_QOS
         )
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -129,21 +134,21 @@ class Monitor:
         with self.lock:
             self.plan = plan
 
-    def publish_plan(self, plan: JumpPlan) -> None:
-        """Publish a plan on /qddleg/jump_plan (transient-local, like the optimiser)."""
-        from trajectory_msgs.msg import JointTrajectory
+    def _on_diagnostics(self, msg: Any) -> None:
+        for status in msg.status:
+            if status.name.endswith(": commands") and "bridge" in status.name:
+                with self.lock:
+                    self.bridge_status = {kv.key: kv.value for kv in status.values}
 
-        from qddleg_msgs_py import names, qos
-        from qddleg_msgs_py.conversions import jump_plan_to_msg
+    def bridge_commands(self) -> dict[str, str]:
+        """The newest ``commands`` diagnostics of the bridge (lateness, controller gaps)."""
+        with self.lock:
+            return dict(self.bridge_status)
 
-        if self._plan_pub is None:
-            self._plan_pub = self.node.create_publisher(
-                JointTrajectory, names.JUMP_PLAN_TOPIC, qos.PLAN_QOS
-            )
-            deadline = time.monotonic() + 10.0
-            while self._plan_pub.get_subscription_count() < 1 and time.monotonic() < deadline:
-                time.sleep(0.02)
-        self._plan_pub.publish(jump_plan_to_msg(plan))
+    def controller_count(self) -> int:
+        """How many controller states have been received."""
+        with self.lock:
+            return len(self.controller)
 
     def last_controller(self) -> dict[str, Any]:
         with self.lock:
@@ -226,11 +231,12 @@ class Monitor:
 
 def admissible_box(
     leg: LegDescription, speeds_rad_s: Sequence[float] | None = None
-) -> tuple[float, float, JumpPlan]:
-    """The best knee-extensor plan whose box of limits fits under the knee's envelope.
+) -> tuple[float, float]:
+    """The box of knee-extensor limits under the knee's envelope with the highest jump.
 
     Sweeps the speed limit; at each speed the torque limit is the envelope's motoring limit
-    there (the box's corner on the line), shrunk by 1 %.
+    there (the box's corner on the line), shrunk by 1 %. The optimiser service then solves
+    with the chosen box.
     """
     from qddleg_core.optimisation.knee_extensor import KneeExtensorConfig, KneeExtensorOptimiser
 
@@ -239,7 +245,7 @@ def admissible_box(
     optimiser = KneeExtensorOptimiser(KneeExtensorConfig.load())
     top = min(envelope.no_load_speed_rad_s, leg.knee_limits.velocity_max_rad_s)
     speeds = speeds_rad_s or list(np.linspace(0.35, 0.8, 7) * top)
-    best: tuple[float, float, JumpPlan] | None = None
+    best: tuple[float, float, float] | None = None
     for speed in speeds:
         torque = 0.99 * min(
             float(envelope.motoring_limit_nm(speed)), float(hip_envelope.motoring_limit_nm(speed))
@@ -247,40 +253,11 @@ def admissible_box(
         if torque <= 0.5:
             continue
         plan = optimiser.solve(tau_max_nm=torque, omega_max_rad_s=float(speed))
-        if plan.success and (best is None or plan.h_max_m > best[2].h_max_m):
-            best = (torque, float(speed), plan)
+        if plan.success and (best is None or plan.h_max_m > best[2]):
+            best = (torque, float(speed), plan.h_max_m)
     if best is None:
         raise JumpError("no admissible knee-extensor plan found under the motor's line")
-    return best
-
-
-def clip_plan_to_envelope(plan: JumpPlan, leg: LegDescription) -> JumpPlan:
-    """The plan with each node's torque cut to the actuator envelope at that node's speed.
-
-    The motion (z, q, qd) is left as planned, so the plan is no longer consistent: the motor
-    cannot deliver the force that motion needs. Used to measure what a torque-speed line costs
-    the thesis plan (the issue's prototype lost 36-53 %).
-    """
-    import dataclasses
-
-    changes = {}
-    for joint in ("hip", "knee"):
-        envelope = leg.actuator(joint).envelope
-        torque = np.asarray(getattr(plan, f"{joint}_torque_nm"), dtype=float)
-        speed = np.asarray(getattr(plan, f"{joint}_velocity_rad_s"), dtype=float)
-        changes[f"{joint}_torque_nm"] = 0.99 * np.asarray(envelope.clip(torque, speed))
-    return dataclasses.replace(plan, **changes)
-
-
-def detailed_plan(leg: LegDescription) -> JumpPlan | None:
-    """The detailed-leg optimiser's plan for ``leg`` (its motor line), or None if unavailable."""
-    try:
-        from qddleg_core.optimisation.detailed_leg import DetailedLegOptimiser
-        from qddleg_core.optimisation.knee_extensor import KneeExtensorConfig
-    except ImportError:
-        return None
-    plan = DetailedLegOptimiser(leg, KneeExtensorConfig.load()).solve()
-    return plan if plan.success else None
+    return best[0], best[1]
 
 
 def _arrays(monitor: Monitor) -> dict[str, np.ndarray]:
@@ -299,24 +276,17 @@ def _arrays(monitor: Monitor) -> dict[str, np.ndarray]:
     }
 
 
-def _phase_times(monitor: Monitor) -> dict[str, float]:
-    times: dict[str, float] = {}
-    with monitor.lock:
-        for entry in monitor.controller:
-            phase = entry.get("phase")
-            if phase and phase not in times and entry.get("jumps", 0) >= 1:
-                times[phase] = float(entry.get("stamp", math.nan))
-    return times
-
-
 def achieved_metrics(
-    data: dict[str, np.ndarray], plan: JumpPlan, leg: LegDescription, phase_times: dict[str, float]
-) -> dict[str, Any]:
-    """Apex, take-off speed, stance time, peak force, tracking error and limit checks."""
+    data: dict[str, np.ndarray],
+    plan: JumpPlan,
+    leg: LegDescription,
+    push_starts_s: Sequence[float | None],
+) -> list[dict[str, Any]]:
+    """Per jump: apex, take-off speed, stance time, peak force, tracking error, limits."""
     from qddleg_core.jump_metrics import ContactConfig, analyse
 
     weight = leg.total_mass_kg * GRAVITY_M_S2
-    config = ContactConfig(contact_on_n=2.0, contact_off_n=1.0, push_on_n=1.1 * weight)
+    config = ContactConfig(push_on_n=max(1.1 * weight, ContactConfig.contact_on_n))
     jumps = analyse(
         data["wrench_t"],
         data["force_z"],
@@ -328,54 +298,77 @@ def achieved_metrics(
     )
     if not jumps:
         raise JumpError("no complete jump (take-off and touch-down) in the streams")
-    jump = jumps[0]
-    result: dict[str, Any] = {
-        "apex_m": jump.apex_measured_m,
-        "apex_from_flight_time_m": jump.apex_from_flight_m,
-        "take_off_velocity_m_s": jump.takeoff_speed_m_s,
-        "take_off_height_m": jump.takeoff_height_m,
-        "stance_time_s": jump.stance_time_s,
-        "peak_ground_force_n": jump.peak_force_n,
-        "flight_time_s": jump.flight_time_s,
-        "take_off_s": jump.takeoff_s,
-        "touch_down_s": jump.touchdown_s,
-    }
-    push = phase_times.get("push_off", math.nan)
-    if math.isfinite(push):
-        trajectory = PlanTrajectory(plan)
-        t = data["t"]
-        mask = (t >= push) & (t <= push + trajectory.duration_s)
-        if np.any(mask):
-            reference = np.array([trajectory.sample(ti - push).position_rad for ti in t[mask]])
-            error = data["position"][mask][:, 1:3] - reference
-            result["tracking_rms_rad"] = [float(v) for v in np.sqrt(np.mean(error**2, axis=0))]
-            result["tracking_max_rad"] = [float(v) for v in np.max(np.abs(error), axis=0)]
-        result["stance_time_controller_s"] = phase_times.get("flight", math.nan) - push
-    # Limits over the whole run: torque envelopes' peaks, joint ranges, joint speeds.
-    effort = np.abs(data["effort"][:, 1:3])
-    peaks = [leg.hip_actuator.envelope.peak_torque_nm, leg.knee_actuator.envelope.peak_torque_nm]
-    q = data["position"][:, 1:3]
-    qd = np.abs(data["velocity"][:, 1:3])
+    reference = TrajectoryPlayer(plan_trajectory(plan, (0.0, 0.0), (0.0, 0.0)), 0.0)
+    t = data["t"]
     limits = [leg.hip_limits, leg.knee_limits]
-    result["limits"] = {
-        "max_torque_nm": [float(v) for v in effort.max(axis=0)],
-        "peak_torque_nm": peaks,
-        "min_position_rad": [float(v) for v in q.min(axis=0)],
-        "max_position_rad": [float(v) for v in q.max(axis=0)],
-        "position_range_rad": [[lim.position_min_rad, lim.position_max_rad] for lim in limits],
-        "max_speed_rad_s": [float(v) for v in qd.max(axis=0)],
-        "speed_limit_rad_s": [lim.velocity_max_rad_s for lim in limits],
-    }
-    ok = all(effort.max(axis=0)[i] <= peaks[i] * 1.001 for i in range(2))
-    ok &= all(
-        limits[i].position_min_rad - 0.02 <= q[:, i].min()
-        and q[:, i].max() <= limits[i].position_max_rad + 0.02
-        for i in range(2)
-    )
-    ok &= all(qd[:, i].max() <= limits[i].velocity_max_rad_s for i in range(2))
-    result["limits"]["within_limits"] = bool(ok)
-    result["final_height_m"] = float(data["position"][-1, 0])
-    return result
+    results = []
+    for index, push in enumerate(push_starts_s):
+        # the jump whose take-off follows this push-off start (a reset's collapse or a bounce
+        # may add flights of their own to the streams)
+        candidates = [
+            jump
+            for jump in jumps
+            if push is None
+            or push - 0.05 <= jump.takeoff_s <= push + 2.0 * plan.stance_time_s + 0.1
+        ]
+        if not candidates:
+            raise JumpError(f"jump {index + 1}: no take-off after its push-off in the streams")
+        jump = candidates[0] if push is not None else jumps[min(index, len(jumps) - 1)]
+        result: dict[str, Any] = {
+            "apex_m": jump.apex_measured_m,
+            "apex_from_flight_time_m": jump.apex_from_flight_m,
+            "take_off_velocity_m_s": jump.takeoff_speed_m_s,
+            "take_off_height_m": jump.takeoff_height_m,
+            "stance_time_s": jump.stance_time_s,
+            "peak_ground_force_n": jump.peak_force_n,
+            "flight_time_s": jump.flight_time_s,
+            "take_off_s": jump.takeoff_s,
+            "touch_down_s": jump.touchdown_s,
+            "push_start_force_s": jump.push_start_s,
+        }
+        if push is not None and math.isfinite(push):
+            result["push_start_s"] = push
+            mask = (t >= push) & (t <= push + plan.stance_time_s)
+            if np.any(mask):
+                planned = np.array(
+                    [reference.setpoint_at(ti - push).position_rad for ti in t[mask]]
+                )
+                error = data["position"][mask][:, 1:3] - planned
+                result["tracking_rms_rad"] = [float(v) for v in np.sqrt(np.mean(error**2, axis=0))]
+                result["tracking_max_rad"] = [float(v) for v in np.max(np.abs(error), axis=0)]
+        # Limits over the jump (from 2 s before push-off to 1 s after touch-down): joint
+        # ranges and speeds as measured; the torque actually applied is reported beside the
+        # envelope's peak (the drive law clips every command to the envelope).
+        start = (push if push is not None else jump.push_start_s) - 2.0
+        window = (t >= start) & (t <= jump.touchdown_s + 1.0)
+        q = data["position"][window][:, 1:3]
+        qd = np.abs(data["velocity"][window][:, 1:3])
+        effort = np.abs(data["effort"][window][:, 1:3])
+        result["limits"] = {
+            "max_applied_torque_nm": [float(v) for v in effort.max(axis=0)],
+            "peak_torque_nm": [
+                leg.hip_actuator.envelope.peak_torque_nm,
+                leg.knee_actuator.envelope.peak_torque_nm,
+            ],
+            "min_position_rad": [float(v) for v in q.min(axis=0)],
+            "max_position_rad": [float(v) for v in q.max(axis=0)],
+            "position_range_rad": [[lim.position_min_rad, lim.position_max_rad] for lim in limits],
+            "max_speed_rad_s": [float(v) for v in qd.max(axis=0)],
+            "speed_limit_rad_s": [lim.velocity_max_rad_s for lim in limits],
+        }
+        ok = all(
+            limits[i].position_min_rad - 0.02 <= q[:, i].min()
+            and q[:, i].max() <= limits[i].position_max_rad + 0.02
+            and qd[:, i].max() <= limits[i].velocity_max_rad_s
+            for i in range(2)
+        )
+        result["limits"]["within_limits"] = bool(ok)
+        after = t >= jump.touchdown_s + 0.5
+        result["final_height_m"] = float(
+            data["position"][after][-1, 0] if np.any(after) else data["position"][-1, 0]
+        )
+        results.append(result)
+    return results
 
 
 def write_figure(
@@ -417,10 +410,158 @@ def _gap(achieved: float, predicted: float) -> float:
     return (achieved - predicted) / predicted if predicted else math.nan
 
 
+def check_output_paths(out: Path, json_path: str | None) -> str | None:
+    """Why the output folder or the summary file cannot be written (None if they can).
+
+    Checked before anything starts, so a bad path never costs a whole jump.
+    """
+    import tempfile
+
+    if out.exists() and not out.is_dir():
+        return f"--out {out} exists and is not a folder"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out):
+            pass
+    except OSError as error:
+        return f"--out {out} is not writable: {error.strerror or error}"
+    if json_path:
+        target = Path(json_path)
+        if target.is_dir():
+            return f"--json {target} is a folder"
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.NamedTemporaryFile(dir=target.parent):
+                pass
+        except OSError as error:
+            return f"--json {target}: its folder is not writable: {error.strerror or error}"
+    return None
+
+
+def _progress(message: str) -> None:
+    print(f"qddleg jump: {message}", flush=True)
+
+
+def wait_for_stand(monitor: Monitor, processes: ProcessSet, timeout_s: float) -> None:
+    """Bring the controller to the stand pose, bounded, with progress output.
+
+    Enables the controller when it is disabled or damping (the controller refuses while the
+    leg is in the air or moving: it is asked again until it accepts), then waits until a
+    controller state published after this call began reports ``standing``.
+    """
+    from qddleg_msgs_py import names
+
+    deadline = time.monotonic() + timeout_s
+    seen = monitor.controller_count()
+    last_note = ""
+    next_print = 0.0
+    while time.monotonic() < deadline:
+        exited = processes.exited()
+        if exited:
+            raise JumpError(f"node(s) exited while waiting for the stand pose: {exited}")
+        fresh = monitor.controller_count() > seen
+        state = monitor.last_controller()
+        if fresh and state.get("standing"):
+            return
+        phase = state.get("phase")
+        note = f"phase {phase}"
+        if fresh and phase in ("disabled", "damping"):
+            reply = monitor.call(names.ENABLE_SERVICE, kind="setbool", data=True, timeout_s=10.0)
+            note = f"enable: {reply.message}"
+            seen = monitor.controller_count()
+        if note != last_note or time.monotonic() >= next_print:
+            remaining = deadline - time.monotonic()
+            _progress(f"waiting for the stand pose ({note}; {remaining:.0f} s left)")
+            last_note, next_print = note, time.monotonic() + 5.0
+        time.sleep(0.05)
+    raise JumpError(f"the leg did not reach the stand pose within {timeout_s:g} s")
+
+
+def request_jump(monitor: Monitor, processes: ProcessSet, timeout_s: float) -> str:
+    """Call /qddleg/jump; while the answer is "not standing still yet", wait and ask again."""
+    from qddleg_msgs_py import names
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        reply = monitor.call(names.JUMP_SERVICE)
+        if reply.success:
+            return str(reply.message)
+        if "not standing" not in reply.message or time.monotonic() > deadline:
+            raise JumpError(f"jump refused: {reply.message}")
+        _progress(f"jump refused ({reply.message}); waiting for the stand pose")
+        wait_for_stand(monitor, processes, max(1.0, deadline - time.monotonic()))
+
+
+def _bridge_figures(monitor: Monitor) -> dict[str, float]:
+    """The bridge's command figures from its newest diagnostics (ms and counts)."""
+    values = monitor.bridge_commands()
+    figures: dict[str, float] = {}
+    for key in ("late", "max_late_ms", "controller_gap_max_ms", "controller_gap_p99_ms",
+                "stale", "rejected"):
+        try:
+            figures[key] = float(values[key])
+        except (KeyError, ValueError):
+            figures[key] = math.nan
+    return figures
+
+
+def jump_once(
+    monitor: Monitor, processes: ProcessSet, args: argparse.Namespace, index: int
+) -> dict[str, Any]:
+    """Plan, stand, jump, land, stand again; returns the times and the plan's reply."""
+    from qddleg_msgs_py import names
+
+    wait_for_stand(monitor, processes, args.stand_timeout)
+    jumps_before = int(monitor.last_controller().get("jumps", 0))
+    with monitor.lock:
+        monitor.plan = None
+    reply = monitor.call(names.OPTIMISE_SERVICE, timeout_s=120.0)
+    if not reply.success:
+        raise JumpError(f"optimisation failed: {reply.message}")
+    planned = json.loads(reply.message)
+    monitor.wait(lambda: monitor.plan is not None, 30.0, "the plan", processes)
+    seen = monitor.controller_count()
+    monitor.wait(
+        lambda: monitor.controller_count() > seen
+        and bool(
+            monitor.last_controller().get("plan_loaded")
+            or monitor.last_controller().get("plan_refusal")
+        ),
+        10.0,
+        "the controller to take the plan",
+        processes,
+    )
+    refusal = monitor.last_controller().get("plan_refusal", "")
+    if refusal:
+        raise JumpError(f"the controller refused the plan: {refusal}")
+    wait_for_stand(monitor, processes, args.stand_timeout)
+    started = time.monotonic()
+    message = request_jump(monitor, processes, args.stand_timeout)
+    _progress(f"jump {index + 1}: {message}")
+    monitor.wait(
+        lambda: (
+            monitor.last_controller().get("phase") in ("stand", "damping")
+            and monitor.last_controller().get("jumps", 0) > jumps_before
+        ),
+        args.timeout,
+        "the leg to land and stand",
+        processes,
+    )
+    final = monitor.last_controller()
+    if final.get("phase") == "damping":
+        raise JumpError(f"controller went to damping: {final.get('reason')}")
+    time.sleep(0.3)
+    return {
+        "planned": planned,
+        "push_start_s": final.get("push_start"),
+        "wall_s": time.monotonic() - started,
+        "bridge": _bridge_figures(monitor),
+    }
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Bring up, jump, record, compare; returns the summary."""
+    """Bring up, jump ``args.jumps`` times, record, compare; returns the summary."""
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     # The tool owns every node it talks to: run them on a domain of their own so that other ROS
     # work on this machine (same topic names) cannot cross-talk.
     if args.domain_id is not None:
@@ -429,9 +570,20 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 100))
     leg_path = config_path(STANDS[args.stand])
     leg = load_leg_description(leg_path)
+    optimiser: dict[str, Any] = {"tau_max": THESIS_TAU_MAX_NM, "omega_max": THESIS_OMEGA_MAX_RAD_S}
+    if args.stand == "realistic":
+        if args.realistic_planner == "detailed":
+            optimiser = {"model": "detailed_leg", "leg_description": str(leg_path)}
+        else:
+            torque, speed = admissible_box(leg)
+            optimiser = {"tau_max": torque, "omega_max": speed}
+            _progress(
+                f"knee-extensor plan inside the motor's line: box {torque:.2f} N m / "
+                f"{speed:.1f} rad/s"
+            )
     extra = {
         "force-logger": {"autostart": False, "output_dir": str((out / "bags").resolve())},
-        "optimiser": {"tau_max": THESIS_TAU_MAX_NM, "omega_max": THESIS_OMEGA_MAX_RAD_S},
+        "optimiser": optimiser,
     }
     specs = node_set("sim", str(leg_path), args.command_mode, args.timing, extra=extra)
     log_path = out / "nodes.log"
@@ -442,6 +594,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "leg_description": str(leg_path),
         "command_mode": args.command_mode,
         "timing": args.timing,
+        "planner": "detailed_leg" if optimiser.get("model") == "detailed_leg" else "knee_extensor",
         "nodes_log": str(log_path),
         "ros_domain_id": int(os.environ["ROS_DOMAIN_ID"]),
     }
@@ -449,6 +602,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     processes = ProcessSet(specs, echo=echo, log_path=log_path)
     monitor: Monitor | None = None
     bag = None
+    runs: list[dict[str, Any]] = []
     try:
         processes.start()
         monitor = Monitor()
@@ -461,134 +615,47 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             print(f"qddleg jump: recording not started: {started.message}", file=sys.stderr)
         monitor.wait(lambda: bool(monitor.last_controller()), 60.0, "the controller", processes)
         if args.timing == "realtime":
-            # A realtime bridge simulates (with zero torque) from its start, before the
-            # controller runs: the leg may have collapsed. Put it back, then (re-)enable the
-            # controller, which starts its move to the stand pose from the reset pose.
+            # A realtime bridge simulates from its start, before the controller runs: the leg
+            # may have collapsed. Put it back (zero torque) and enable at once: the controller
+            # moves to the stand pose from there (wait_for_stand retries if refused).
             monitor.call(names.RESET_SERVICE, timeout_s=30.0)
-            enabled = monitor.call(names.ENABLE_SERVICE, kind="setbool", data=True)
-            if not enabled.success:
-                raise JumpError(f"controller not enabled: {enabled.message}")
-        reply = monitor.call(names.OPTIMISE_SERVICE, timeout_s=120.0)
-        if not reply.success:
-            raise JumpError(f"optimisation failed: {reply.message}")
-        thesis_plan = json.loads(reply.message)
-        summary["thesis_plan"] = thesis_plan
-        monitor.wait(lambda: monitor.plan is not None, 30.0, "the plan", processes)
-        time.sleep(0.3)
-        state = monitor.last_controller()
-        refusal = None
-        predicted_plan: JumpPlan | None = None
-        if not state.get("plan_loaded"):
-            monitor.wait(
-                lambda: bool(
-                    monitor.last_controller().get("plan_loaded")
-                    or monitor.last_controller().get("last_refusal")
-                ),
-                10.0,
-                "the controller to take the plan",
-                processes,
-            )
-            state = monitor.last_controller()
-            refusal = None if state.get("plan_loaded") else state.get("last_refusal")
-        if refusal:
-            summary["thesis_plan_refused"] = refusal
-            print(f"controller refused the thesis plan: {refusal}")
-            detailed = detailed_plan(leg) if args.realistic_planner == "detailed" else None
-            with monitor.lock:
-                thesis = monitor.plan
-                monitor.plan = None
-            if args.realistic_planner == "clipped" and thesis is not None:
-                clipped = clip_plan_to_envelope(thesis, leg)
-                print(
-                    "executing the thesis plan with its torques cut to the motor's line "
-                    "(what the motor would deliver; the motion stays the thesis's)"
-                )
-                summary["executed_plan"] = "thesis_plan_torques_clipped_to_the_line"
-                predicted_plan = thesis
-                monitor.publish_plan(clipped)
-            elif detailed is not None:
-                print(
-                    f"re-planning with the detailed-leg optimiser (link masses, rotor inertia, "
-                    f"motor line): h_max {detailed.h_max_m:.3f} m"
-                )
-                summary["executed_plan"] = "detailed_leg"
-                predicted_plan = detailed
-                monitor.publish_plan(detailed)
-            else:
-                torque, speed, admissible = admissible_box(leg)
-                print(
-                    f"re-planning inside the actuator envelope: box {torque:.2f} N m / "
-                    f"{speed:.1f} rad/s (h_max {admissible.h_max_m:.3f} m)"
-                )
-                monitor.set_parameters("optimiser", {"tau_max": torque, "omega_max": speed})
-                reply = monitor.call(names.OPTIMISE_SERVICE, timeout_s=120.0)
-                if not reply.success:
-                    raise JumpError(f"optimisation failed: {reply.message}")
-                summary["executed_plan"] = "knee_extensor_box_under_the_line"
-                summary["executed_plan_limits"] = {"tau_max_nm": torque, "omega_max_rad_s": speed}
-            monitor.wait(
-                lambda: bool(monitor.last_controller().get("plan_loaded")),
-                30.0,
-                "the controller to take the re-planned plan",
-                processes,
-            )
-        monitor.wait(lambda: monitor.plan is not None, 30.0, "the plan", processes)
-        plan = monitor.plan
-        assert plan is not None
-        predicted_plan = predicted_plan or plan
-        monitor.wait(
-            lambda: bool(monitor.last_controller().get("standing")),
-            120.0,
-            "the leg to stand",
-            processes,
-        )
-        reply = monitor.call(names.JUMP_SERVICE)
-        if not reply.success:
-            raise JumpError(f"jump refused: {reply.message}")
-        monitor.wait(
-            lambda: (
-                monitor.last_controller().get("phase") in ("stand", "damping")
-                and monitor.last_controller().get("jumps", 0) >= 1
-            ),
-            args.timeout,
-            "the leg to land and stand",
-            processes,
-        )
-        final = monitor.last_controller()
-        if final.get("phase") == "damping":
-            raise JumpError(f"controller went to damping: {final.get('reason')}")
-        time.sleep(0.3)
+            monitor.call(names.ENABLE_SERVICE, kind="setbool", data=True, timeout_s=10.0)
+        for index in range(args.jumps):
+            runs.append(jump_once(monitor, processes, args, index))
         if bag:
             stopped = monitor.call(names.RECORD_STOP_SERVICE, timeout_s=30.0)
             summary["bag_close"] = stopped.message
         data = _arrays(monitor)
-        phase_times = _phase_times(monitor)
+        plan = monitor.plan
+        assert plan is not None
     finally:
         if monitor is not None:
             monitor.close()
         codes = processes.stop()
         summary["node_exit_codes"] = codes
     summary["wall_time_s"] = time.monotonic() - start_wall
-    achieved = achieved_metrics(data, plan, leg, phase_times)
+    planned = runs[-1]["planned"]
     predicted = {
-        "apex_m": predicted_plan.h_max_m,
-        "take_off_velocity_m_s": predicted_plan.v_to_m_s,
-        "take_off_height_m": predicted_plan.h_to_m,
-        "stance_time_s": predicted_plan.stance_time_s,
-        "peak_ground_force_n": predicted_plan.peak_force_n,
+        "apex_m": float(planned["h_max"]),
+        "take_off_velocity_m_s": float(planned["v_to"]),
+        "take_off_height_m": float(planned["h_to"]),
+        "stance_time_s": float(planned["stance_time"]),
+        "peak_ground_force_n": float(plan.peak_force_n),
     }
+    jumps = achieved_metrics(data, plan, leg, [r["push_start_s"] for r in runs])
+    summary["thesis_plan"] = planned
     summary["predicted"] = predicted
+    summary["runs"] = []
+    for run_info, achieved in zip(runs, jumps):
+        achieved["bridge"] = run_info["bridge"]
+        achieved["jump_wall_time_s"] = run_info["wall_s"]
+        summary["runs"].append(achieved)
+    achieved = jumps[0]
     summary["achieved"] = achieved
     summary["gap"] = {
         key: _gap(achieved[key], predicted[key])
         for key in ("apex_m", "take_off_velocity_m_s", "stance_time_s", "peak_ground_force_n")
     }
-    if "thesis_plan_refused" in summary:
-        summary["gap_to_thesis_plan"] = {
-            "apex_m": _gap(achieved["apex_m"], thesis_plan["h_max"]),
-            "take_off_velocity_m_s": _gap(achieved["take_off_velocity_m_s"], thesis_plan["v_to"]),
-        }
-    summary["phase_times_s"] = phase_times
     summary["bag"] = bag
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
@@ -596,7 +663,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         figures / "jump.png",
         data,
         plan,
-        phase_times.get("push_off", math.nan),
+        runs[0]["push_start_s"] if runs[0]["push_start_s"] is not None else math.nan,
         f"{args.stand} stand, {args.command_mode} mode, {args.timing}",
     )
     summary["figures"] = [str(figures / "jump.png")]
@@ -611,48 +678,52 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             )
         except Exception as error:  # noqa: BLE001 - the figures from the bag are an extra
             summary["report_error"] = f"{type(error).__name__}: {error}"
-    within = (
-        abs(summary["gap"]["apex_m"]) <= TOLERANCE
-        and abs(summary["gap"]["take_off_velocity_m_s"]) <= TOLERANCE
+    within = all(
+        abs(_gap(run["apex_m"], predicted["apex_m"])) <= TOLERANCE
+        and abs(_gap(run["take_off_velocity_m_s"], predicted["take_off_velocity_m_s"]))
+        <= TOLERANCE
+        for run in summary["runs"]
     )
     summary["within_10_percent"] = bool(within)
     summary["lands_and_stands"] = bool(
-        achieved["limits"]["within_limits"]
-        and abs(achieved["final_height_m"] - leg.stand_height_m) < 0.01
+        all(run["limits"]["within_limits"] for run in summary["runs"])
+        and abs(data["position"][-1, 0] - leg.stand_height_m) < 0.01
     )
     return summary
 
 
 def print_table(summary: dict[str, Any]) -> None:
-    """Predicted against achieved."""
+    """Predicted against achieved (every jump when there were several)."""
     rows = [
         ("apex height of the carriage (m)", "apex_m"),
         ("take-off velocity (m/s)", "take_off_velocity_m_s"),
         ("stance time (s)", "stance_time_s"),
         ("peak ground force (N)", "peak_ground_force_n"),
     ]
-    print(f"\n{summary['stand']} stand, {summary['command_mode']} mode, {summary['timing']}")
-    print(f"{'quantity':<34}{'predicted':>11}{'achieved':>11}{'gap':>9}")
-    for label, key in rows:
-        print(
-            f"{label:<34}{summary['predicted'][key]:>11.4f}{summary['achieved'][key]:>11.4f}"
-            f"{100 * summary['gap'][key]:>8.1f}%"
-        )
-    achieved = summary["achieved"]
-    if "tracking_rms_rad" in achieved:
-        rms = achieved["tracking_rms_rad"]
-        print(f"push-off tracking error RMS (hip, knee): {rms[0]:.4f}, {rms[1]:.4f} rad")
-    if "gap_to_thesis_plan" in summary:
-        gap = summary["gap_to_thesis_plan"]
-        print(
-            f"gap to the thesis plan (h_max {summary['thesis_plan']['h_max']:.3f} m): apex "
-            f"{100 * gap['apex_m']:.1f} %, take-off velocity "
-            f"{100 * gap['take_off_velocity_m_s']:.1f} %"
-        )
     print(
-        f"within limits: {achieved['limits']['within_limits']}, stands again at "
-        f"{achieved['final_height_m']:.3f} m; bag: {summary.get('bag')}"
+        f"\n{summary['stand']} stand ({summary['planner']} plan), {summary['command_mode']} "
+        f"mode, {summary['timing']}"
     )
+    for index, achieved in enumerate(summary["runs"]):
+        if len(summary["runs"]) > 1:
+            print(f"jump {index + 1}")
+        print(f"{'quantity':<34}{'predicted':>11}{'achieved':>11}{'gap':>9}")
+        for label, key in rows:
+            predicted = summary["predicted"][key]
+            gap = _gap(achieved[key], predicted) if achieved[key] is not None else math.nan
+            print(f"{label:<34}{predicted:>11.4f}{achieved[key]:>11.4f}{100 * gap:>8.1f}%")
+        if "tracking_rms_rad" in achieved:
+            rms = achieved["tracking_rms_rad"]
+            print(f"push-off tracking error RMS (hip, knee): {rms[0]:.4f}, {rms[1]:.4f} rad")
+        bridge = achieved.get("bridge", {})
+        print(
+            f"bridge: {bridge.get('late', 0):.0f} late trajectories (worst "
+            f"{bridge.get('max_late_ms', 0):.1f} ms), worst controller gap "
+            f"{bridge.get('controller_gap_max_ms', 0):.1f} ms; within limits: "
+            f"{achieved['limits']['within_limits']}, stands again at "
+            f"{achieved['final_height_m']:.3f} m"
+        )
+    print(f"bag: {summary.get('bag')}")
 
 
 def _clean(value: Any) -> Any:
@@ -664,6 +735,20 @@ def _clean(value: Any) -> Any:
         return float(value) if math.isfinite(value) else None
     if isinstance(value, np.integer):
         return int(value)
+    return value
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value) or value <= 0.0:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def _count(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
     return value
 
 
@@ -680,13 +765,25 @@ def build_parser() -> argparse.ArgumentParser:
         help="auto: effort in lockstep, impedance in realtime",
     )
     parser.add_argument("--timing", choices=("lockstep", "realtime"), default="lockstep")
-    parser.add_argument("--timeout", type=float, default=180.0, help="wall time for the jump (s)")
+    parser.add_argument(
+        "--timeout", type=_positive, default=180.0, help="wall time for each jump (s)"
+    )
+    parser.add_argument(
+        "--stand-timeout",
+        type=_positive,
+        default=60.0,
+        help="wall time to wait for the stand pose before each jump (s)",
+    )
+    parser.add_argument(
+        "--jumps", type=_count, default=1, help="jumps in a row without restarting anything"
+    )
     parser.add_argument(
         "--realistic-planner",
-        choices=("detailed", "box", "clipped"),
+        choices=("detailed", "box"),
         default="detailed",
-        help="realistic stand: re-plan with the detailed-leg optimiser, or a box under the line, "
-        "or run the thesis plan with its torques cut to the line (the prototype's experiment)",
+        help="realistic stand: the optimiser service's detailed-leg model (link masses, rotor "
+        "inertia, the motor's line), or its knee-extensor model under the largest box inside "
+        "the line",
     )
     parser.add_argument(
         "--domain-id",
@@ -709,6 +806,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             "--command-mode impedance with --timing realtime (docs/controller.md)",
             file=sys.stderr,
         )
+    problem = check_output_paths(Path(args.out), args.json)
+    if problem:
+        print(f"qddleg jump: {problem}", file=sys.stderr)
+        return 2
     try:
         summary = run(args)
     except JumpError as error:
@@ -720,8 +821,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     summary = _clean(summary)
     print_table(summary)
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(summary, indent=2))
+        try:
+            Path(args.json).write_text(json.dumps(summary, indent=2))
+        except OSError as error:
+            print(f"qddleg jump: cannot write {args.json}: {error}", file=sys.stderr)
+            return 2
         print(f"summary: {args.json}")
     if args.stand == "knee_extensor" and not (
         summary["within_10_percent"] and summary["lands_and_stands"]
