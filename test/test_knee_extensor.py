@@ -7,6 +7,9 @@
 * the hip torque is zero (section 2.1.4);
 * h_max never decreases as tau_max or omega_max grows;
 * a second implementation (scipy SLSQP) reaches the same optimum;
+* warm starts never change the answer (issue 12): after a tiny-torque solve, at a new node
+  count, after far-away limits or from a failed plan, a solve returns what a fresh cold solve
+  (and SLSQP) returns; the take-off is upward;
 * bad input is rejected naming the field; a solver failure returns success=False.
 """
 
@@ -228,6 +231,7 @@ def test_warm_start_from_a_plan(plan: JumpPlan, config: KneeExtensorConfig) -> N
         ({"omega_max": float("inf")}, "omega_max_rad_s"),
         ({"omega_max": 0.0}, "omega_max_rad_s"),
         ({"max_iterations": 0}, "max_iterations"),
+        ({"warm_start_limit_ratio": 0.5}, "warm_start_limit_ratio"),
         ({"mass": 1.0}, "optimiser.mass"),
     ],
 )
@@ -280,3 +284,147 @@ def test_solver_failure_is_reported_not_hidden(config: KneeExtensorConfig) -> No
     assert math.isnan(starved.h_max_m)
     # The optimiser recovers (cold start) after failures.
     assert tight.solve().success
+
+
+# --- warm starts (issue 12) ------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def cold(config: KneeExtensorConfig):
+    """A fresh optimiser's cold solve at (tau, omega[, node count]): the history-free reference."""
+    cache: dict[tuple, JumpPlan] = {}
+
+    def solve(tau: float, omega: float, node_count: int | None = None) -> JumpPlan:
+        key = (tau, omega, node_count)
+        if key not in cache:
+            model = config if node_count is None else config.replace(node_count=node_count)
+            cache[key] = KneeExtensorOptimiser(model).solve(tau, omega)
+            assert cache[key].success, (key, cache[key].status)
+        return cache[key]
+
+    return solve
+
+
+@pytest.fixture(scope="module")
+def slsqp_thesis_point(config: KneeExtensorConfig) -> JumpPlan:
+    from qddleg_core.optimisation.slsqp_reference import SlsqpKneeExtensor
+
+    reference = SlsqpKneeExtensor(config).solve(9.7, 37.0, warm=False)
+    assert reference.success, reference.status
+    return reference
+
+
+LATER_LIMITS = ((9.7, 37.0), (1e4, 1e4), (6.2, 23.0), (9.7, 37.0))
+"""The issue's limits (N m, rad/s) solved after a tiny torque; the last is the thesis point."""
+
+
+@pytest.mark.parametrize("tiny_nm", [0.06, 0.07, 0.08])
+def test_a_tiny_torque_solve_does_not_poison_later_solves(
+    config: KneeExtensorConfig, cold, slsqp_thesis_point: JumpPlan, tiny_nm: float
+) -> None:
+    """Issue 12: after 0.06-0.08 N m every later solve returned h_max ~ 0.239 m."""
+    optimiser = KneeExtensorOptimiser(config)
+    tiny = optimiser.solve(tiny_nm, 37.0)
+    later = [(tau, omega, optimiser.solve(tau, omega)) for tau, omega in LATER_LIMITS]
+    for tau, omega, plan in later:
+        assert plan.success, plan.status
+        assert plan.h_max_m == pytest.approx(cold(tau, omega).h_max_m, abs=1e-6), (tau, omega)
+    assert later[-1][2].h_max_m == pytest.approx(slsqp_thesis_point.h_max_m, abs=1e-6)
+    assert later[-1][2].h_max_m > 0.85
+    # At 0.06 N m the leg holds its weight only within ~40 um of full extension and no upward
+    # take-off exists (IPOPT: infeasible); from ~0.065 N m it can hop.
+    if tiny.success:
+        assert tiny.v_to_m_s >= -1e-9  # takes off moving up (the old optimum was a fall)
+        assert tiny.h_max_m == pytest.approx(cold(tiny_nm, 37.0).h_max_m, abs=1e-6)
+
+
+def test_a_new_node_count_is_not_poisoned_by_the_last_plan(
+    config: KneeExtensorConfig, cold
+) -> None:
+    """Issue 12: changing node_count did not clear it (the rebuilt NLP was warm-started from
+    the last plan, re-sampled: 0.2408 m at N = 30)."""
+    optimiser = KneeExtensorOptimiser(config)
+    assert optimiser.solve(0.07, 37.0).success
+    last = optimiser.solve(9.7, 37.0)
+    rebuilt = KneeExtensorOptimiser(config.replace(node_count=30))
+    plan = rebuilt.solve(9.7, 37.0, warm_start=last)
+    assert plan.success and plan.node_count == 30
+    assert plan.h_max_m == pytest.approx(cold(9.7, 37.0, node_count=30).h_max_m, abs=1e-6)
+    # ... and a plan from limits 139x apart is not a start at all.
+    tiny = KneeExtensorOptimiser(config).solve(0.07, 37.0)
+    other = KneeExtensorOptimiser(config.replace(node_count=30)).solve(9.7, 37.0, warm_start=tiny)
+    assert other.extras["warm_started"] == 0.0
+    assert other.h_max_m == pytest.approx(cold(9.7, 37.0, node_count=30).h_max_m, abs=1e-6)
+
+
+def test_far_away_limits_give_the_cold_result_bit_for_bit(
+    config: KneeExtensorConfig, cold
+) -> None:
+    """The same limits give the same answer whatever was solved before (no state is kept but
+    the previous solution, and a start from far-away limits is not used)."""
+    optimiser = KneeExtensorOptimiser(config)
+    for tau, omega in ((0.07, 37.0), (9.7, 37.0), (1e4, 1e4), (6.2, 23.0), (9.7, 37.0)):
+        plan = optimiser.solve(tau, omega)
+        reference = cold(tau, omega)
+        assert plan.h_max_m == reference.h_max_m, (tau, omega)
+        np.testing.assert_array_equal(plan.knee_torque_nm, reference.knee_torque_nm)
+        assert plan.extras["warm_started"] == 0.0
+
+
+def test_neighbours_still_warm_start_to_the_cold_optimum(
+    config: KneeExtensorConfig, cold
+) -> None:
+    """Between thesis-grid neighbours (6-7 % apart) the warm start is used and changes nothing."""
+    optimiser = KneeExtensorOptimiser(config)
+    path = ((9.7, 37.0), (9.7, 35.444), (9.311, 35.444), (9.311, 37.0), (8.922, 37.0))
+    plans = [optimiser.solve(tau, omega) for tau, omega in path]
+    for (tau, omega), plan in zip(path, plans):
+        assert plan.success
+        assert plan.h_max_m == pytest.approx(cold(tau, omega).h_max_m, abs=1e-6)
+    assert all(p.extras["warm_started"] == 1.0 for p in plans[1:])
+    assert all(p.extras.get("cold_checked", 0.0) == 0.0 for p in plans[1:])
+    assert max(p.iterations for p in plans[1:]) < min(cold(t, w).iterations for t, w in path)
+
+
+def test_a_failed_plan_is_never_a_warm_start(config: KneeExtensorConfig, cold) -> None:
+    # (The old code tried it: its NaN stance time made IPOPT fail, and the cold retry saved it.)
+    failed = KneeExtensorOptimiser(config.replace(max_iterations=3)).solve()
+    assert not failed.success and "alpha_1" in failed.extras
+    optimiser = KneeExtensorOptimiser(config)
+    plan = optimiser.solve(9.7, 37.0, warm_start=failed)
+    assert plan.success and plan.extras["warm_started"] == 0.0
+    assert plan.h_max_m == pytest.approx(cold(9.7, 37.0).h_max_m, abs=1e-6)
+    # A failure keeps the previous success as the next start, and is never one itself.
+    assert not optimiser.solve(9.7, 1e-3).success
+    again = optimiser.solve(9.7, 37.0)
+    assert again.extras["warm_started"] == 1.0 and again.iterations <= 2
+    assert again.h_max_m == pytest.approx(plan.h_max_m, abs=1e-6)
+
+
+def test_low_torque_optimum_takes_off_upwards_and_matches_slsqp(
+    config: KneeExtensorConfig,
+) -> None:
+    """Without the upward take-off bound the cold solve found a fall at take-off (v_to < 0,
+    its speed counted as height by eq. 2.6): 0.2408 m at 0.3 N m where SLSQP finds 0.2439 m."""
+    from qddleg_core.optimisation.slsqp_reference import SlsqpKneeExtensor
+
+    small = config.replace(node_count=20)
+    reference = SlsqpKneeExtensor(small).solve(0.3, 37.0, warm=False)
+    assert reference.success, reference.status
+    ours = KneeExtensorOptimiser(small).solve(0.3, 37.0)
+    assert ours.success
+    assert ours.h_max_m == pytest.approx(reference.h_max_m, abs=1e-6)
+    assert ours.v_to_m_s > 0.1
+
+
+def test_low_torque_cold_solves_rise_with_the_torque(config: KneeExtensorConfig) -> None:
+    optimiser = KneeExtensorOptimiser(config)
+    taus = (0.1, 0.14, 0.18, 0.25, 0.3, 0.4, 0.6, 0.8, 1.0)
+    plans = []
+    for tau in taus:
+        optimiser.reset()  # cold every time
+        plans.append(optimiser.solve(tau, 37.0))
+    assert all(p.success for p in plans), [p.status for p in plans]
+    assert all(p.v_to_m_s >= -1e-9 for p in plans), [p.v_to_m_s for p in plans]
+    heights = np.array([p.h_max_m for p in plans])
+    assert np.all(np.diff(heights) >= -1e-7), dict(zip(taus, heights.round(6)))

@@ -18,14 +18,16 @@ NLP (eq. 2.7, 2.8), on ``N`` nodes ``t_k = T_st (k - 1) / (N - 1)``:
   with ``tau = -J(q)^T [0, F_z]`` (:mod:`qddleg_core.kinematics` sign), and the bounds the thesis
   leaves unstated (see ``docs/optimiser.md``): ``F_z >= 0`` (unilateral contact), the deepest
   crouch ``z >= crouch_min_height_m`` and the knee's extension margin
-  ``q_knee >= knee_position_min_rad`` (enforced through the joint-angle box), and
-  ``T_st`` in ``[stance_time_min_s, stance_time_max_s]``;
+  ``q_knee >= knee_position_min_rad`` (enforced through the joint-angle box),
+  ``T_st`` in ``[stance_time_min_s, stance_time_max_s]``, and an upward take-off
+  ``z_dot(T_st) >= 0`` (eq. 2.6 is the apex only then);
 * objective: maximise ``h_max = h_to + v_to^2 / 2g`` (eq. 2.6) with ``h_to = z(T_st)``,
   ``v_to = z_dot(T_st)``.
 
 The NLP is built once per :class:`KneeExtensorConfig`; ``tau_max`` and ``omega_max`` are CasADi
 parameters, so :meth:`KneeExtensorOptimiser.solve` re-solves with new limits without rebuilding,
-warm-started from the previous solution (or a given :class:`~qddleg_core.plan.JumpPlan`).
+warm-started from the previous solution (or a given :class:`~qddleg_core.plan.JumpPlan`) when
+that was solved at nearby limits, else cold (:mod:`qddleg_core.optimisation._warm_start`).
 """
 
 from __future__ import annotations
@@ -46,6 +48,13 @@ from qddleg_core import GRAVITY_M_S2, bezier
 from qddleg_core.errors import ConfigError
 from qddleg_core.kinematics import foot_jacobian, knee_extensor_pose
 from qddleg_core.optimisation._plan import plan_from_solution
+from qddleg_core.optimisation._warm_start import (
+    WARM_START_LIMIT_RATIO,
+    SolveOutcome,
+    WarmStart,
+    limits_grew,
+    limits_near,
+)
 from qddleg_core.plan import JumpPlan
 from qddleg_core.validation import require_finite, require_ordered, require_positive
 
@@ -91,6 +100,9 @@ class KneeExtensorConfig:
         stance_time_max_s: Longest push-off T_st (s).
         solver_tolerance: IPOPT ``tol``.
         max_iterations: IPOPT ``max_iter``.
+        warm_start_limit_ratio: A solution warm-starts a later solve only if both its limits are
+            within this factor of the requested ones (>= 1; 1 warm-starts only a repeat of the
+            same limits, so every result is the cold start's). See ``docs/optimiser.md``.
     """
 
     body_mass_kg: float = 0.66
@@ -107,6 +119,7 @@ class KneeExtensorConfig:
     stance_time_max_s: float = 1.0
     solver_tolerance: float = 1e-8
     max_iterations: int = 300
+    warm_start_limit_ratio: float = WARM_START_LIMIT_RATIO
 
     def __post_init__(self) -> None:
         validate_config(self)
@@ -220,6 +233,9 @@ def validate_config(config: KneeExtensorConfig) -> None:
     if config.max_iterations < 1:
         raise ConfigError("max_iterations", f"must be >= 1, got {config.max_iterations}")
     require_positive("solver_tolerance", config.solver_tolerance)
+    ratio = require_finite("warm_start_limit_ratio", config.warm_start_limit_ratio)
+    if ratio < 1.0:
+        raise ConfigError("warm_start_limit_ratio", f"must be >= 1, got {ratio!r}")
     for name in (
         "hip_position_min_rad",
         "hip_position_max_rad",
@@ -305,7 +321,7 @@ class KneeExtensorOptimiser:
         self._basis_force = bezier.bernstein_basis(FORCE_ORDER, self._s)
         self._basis_velocity = bezier.bernstein_basis(FORCE_ORDER + 1, self._s)
         self._basis_position = bezier.bernstein_basis(FORCE_ORDER + 2, self._s)
-        self._previous: dict[str, np.ndarray] | None = None
+        self._previous: WarmStart | None = None
         self.build_time_s = 0.0
         start = time.perf_counter()
         self._build()
@@ -386,6 +402,9 @@ class KneeExtensorOptimiser:
             ("omega_hip", qd1 / omega_max, -1.0, 1.0),
             ("omega_knee", qd2 / omega_max, -1.0, 1.0),
             ("force_z", fz[inner] / c.weight_n, 0.0, ca.inf),
+            # Take off moving up: eq. 2.6 counts v_to^2, so without this bound a body falling
+            # at take-off scores its falling speed as height (docs/optimiser.md, "Warm starts").
+            ("take_off_speed", zd[n - 1 :], 0.0, ca.inf),
         ]
         g_parts, lbg, ubg = [], [], []
         self._g_index: dict[str, slice] = {}
@@ -436,6 +455,7 @@ class KneeExtensorOptimiser:
         )
         self._solver_warm = ca.nlpsol("knee_extensor_warm", "ipopt", problem, warm)
         self._trajectory = ca.Function("trajectory", [x], [z, zd, fz, tau_hip, tau_knee, h_max])
+        self._h_max = ca.Function("h_max", [x], [h_max])
 
     # --- initial guesses -------------------------------------------------------------------
 
@@ -485,7 +505,7 @@ class KneeExtensorOptimiser:
             alpha = np.array([float(plan.extras[f"alpha_{i}"]) for i in range(1, 5)])
         except KeyError as error:
             raise ValueError(f"plan extras lack {error.args[0]!r}; cannot warm-start") from None
-        stance = float(plan.stance_time_s)
+        stance = float(plan.extras.get("stance_time_s", plan.stance_time_s))
         if plan.node_count != self.config.node_count:
             return self._complete_guess(z0, alpha, stance)
         x = np.zeros(self.variable_count)
@@ -517,15 +537,21 @@ class KneeExtensorOptimiser:
     ) -> JumpPlan:
         """Maximise h_max under the given limits (defaults: the config's).
 
-        Warm-starts from ``warm_start`` if given, else from the previous successful solution,
-        else from :meth:`initial_guess`. A warm start that fails is retried once cold.
+        Starts from ``warm_start`` if given, else from the previous successful solution, else
+        from :meth:`initial_guess` (cold). The policy (:mod:`._warm_start`): a start is used only
+        if it is a success at nearby limits (each within a factor ``warm_start_limit_ratio``);
+        a warm result that fails, takes more than 40 iterations (``WARM_START_MAX_ITERATIONS``) or
+        falls below its start although the limits only grew is checked by a cold solve, and the
+        better of the two is returned.
 
         Returns:
             A frozen JumpPlan; ``success=False`` with IPOPT's status if the solver failed
-            (its scalars are NaN then).
+            (its scalars are NaN then). ``extras["warm_started"]`` is 1 if the returned optimum
+            came from a warm start, ``extras["cold_checked"]`` 1 if a cold solve checked it.
 
         Raises:
             ConfigError: invalid limits (not finite/positive, or unable to lift the weight).
+            ValueError: ``warm_start`` lacks the extras a warm start needs.
         """
         c = self.config
         tau, omega = validate_limits(
@@ -535,53 +561,84 @@ class KneeExtensorOptimiser:
         )
         params = np.array([tau, omega])
         start = time.perf_counter()
-        attempts: list[tuple[str, np.ndarray, dict[str, np.ndarray]]] = []
-        if warm_start is not None:
-            x0 = self.decision_vector_from_plan(warm_start)
-            multipliers = self._previous_multipliers()
-            attempts.append(("warm", x0, multipliers))
-        elif self._previous is not None:
-            attempts.append(("warm", self._previous["x"], self._previous_multipliers()))
-        attempts.append(("cold", self.initial_guess(), {}))
-        iterations = 0
-        result: dict[str, Any] = {}
-        stats: dict[str, Any] = {}
-        mode = "cold"
-        for mode, x0, multipliers in attempts:
-            solver = self._solver_warm if mode == "warm" else self._solver_cold
-            x0 = np.clip(x0, self._lbx, self._ubx)
-            result = solver(
-                x0=x0,
-                p=params,
-                lbx=self._lbx,
-                ubx=self._ubx,
-                lbg=self._lbg,
-                ubg=self._ubg,
-                **multipliers,
-            )
-            stats = solver.stats()
-            iterations += int(stats.get("iter_count", 0))
-            if stats.get("success", False):
-                break
+        warm = self._warm_start_for((tau, omega), warm_start)
+        cold_checked = False
+        if warm is None:
+            outcome = self._run(self._solver_cold, self.initial_guess(), params, {})
+            iterations = outcome.iterations
+        else:
+            outcome = self._run(self._solver_warm, warm.x, params, warm.multipliers())
+            iterations = outcome.iterations
+            if outcome.needs_cold_check(warm, limits_grew(warm.limits, (tau, omega))):
+                cold = self._run(self._solver_cold, self.initial_guess(), params, {})
+                iterations += cold.iterations
+                cold_checked = True
+                if cold.at_least_as_good_as(outcome):
+                    outcome = cold
         elapsed = time.perf_counter() - start
-        success = bool(stats.get("success", False))
-        status = str(stats.get("return_status", "unknown"))
-        x_opt = np.asarray(result["x"]).reshape(-1)
-        if success:
-            self._previous = {
-                "x": x_opt,
-                "lam_x0": np.asarray(result["lam_x"]).reshape(-1),
-                "lam_g0": np.asarray(result["lam_g"]).reshape(-1),
-            }
-        warm_started = mode == "warm" and success
+        if outcome.success:  # a failure keeps the previous success, and is never a start
+            self._previous = WarmStart(
+                outcome.x, outcome.lam_x, outcome.lam_g, (tau, omega), outcome.h_max_m
+            )
         return self._plan_from_solution(
-            x_opt, tau, omega, success, status, iterations, elapsed, warm_started
+            outcome.x,
+            tau,
+            omega,
+            outcome.success,
+            outcome.status,
+            iterations,
+            elapsed,
+            {
+                "warm_started": float(outcome.warm and outcome.success),
+                "cold_checked": float(cold_checked),
+            },
         )
 
-    def _previous_multipliers(self) -> dict[str, np.ndarray]:
-        if self._previous is None:
-            return {}
-        return {"lam_x0": self._previous["lam_x0"], "lam_g0": self._previous["lam_g0"]}
+    def _warm_start_for(
+        self, limits: tuple[float, float], warm_start: JumpPlan | None
+    ) -> WarmStart | None:
+        """The start of a solve at ``limits``, or None for a cold start (see :meth:`solve`)."""
+        candidate: WarmStart | None = self._previous
+        if warm_start is not None:
+            x0 = self.decision_vector_from_plan(warm_start)  # raises on a plan without extras
+            if not (warm_start.success and math.isfinite(warm_start.h_max_m)):
+                return None
+            if candidate is None or not candidate.is_solution(x0):
+                limits_of_plan = (float(warm_start.tau_max_nm), float(warm_start.omega_max_rad_s))
+                candidate = WarmStart(x0, None, None, limits_of_plan, float(warm_start.h_max_m))
+        if candidate is None:
+            return None
+        if not limits_near(candidate.limits, limits, self.config.warm_start_limit_ratio):
+            return None
+        return candidate
+
+    def _run(
+        self, solver: Any, x0: np.ndarray, params: np.ndarray, multipliers: dict[str, np.ndarray]
+    ) -> SolveOutcome:
+        """One IPOPT run from ``x0`` (clipped into the bounds)."""
+        result = solver(
+            x0=np.clip(x0, self._lbx, self._ubx),
+            p=params,
+            lbx=self._lbx,
+            ubx=self._ubx,
+            lbg=self._lbg,
+            ubg=self._ubg,
+            **multipliers,
+        )
+        stats = solver.stats()
+        x_opt = np.asarray(result["x"]).reshape(-1)
+        success = bool(stats.get("success", False))
+        h_max = float(np.asarray(self._h_max(x_opt)).reshape(-1)[0]) if success else math.nan
+        return SolveOutcome(
+            x=x_opt,
+            lam_x=np.asarray(result["lam_x"]).reshape(-1),
+            lam_g=np.asarray(result["lam_g"]).reshape(-1),
+            success=success,
+            status=str(stats.get("return_status", "unknown")),
+            iterations=int(stats.get("iter_count", 0)),
+            h_max_m=h_max,
+            warm=solver is self._solver_warm,
+        )
 
     def _plan_from_solution(
         self,
@@ -592,7 +649,7 @@ class KneeExtensorOptimiser:
         status: str,
         iterations: int,
         elapsed_s: float,
-        warm_started: bool = False,
+        extras: Mapping[str, float] | None = None,
     ) -> JumpPlan:
         z, zd, fz, tau_hip, tau_knee, h_max = (
             np.asarray(v).reshape(-1) for v in self._trajectory(x_opt)
@@ -612,7 +669,7 @@ class KneeExtensorOptimiser:
             solve_time_s=elapsed_s,
             tau_max_nm=tau,
             omega_max_rad_s=omega,
-            extras={"warm_started": 1.0 if warm_started else 0.0},
+            extras=extras,
         )
 
     # --- dense evaluation (for checks between nodes) ---------------------------------------

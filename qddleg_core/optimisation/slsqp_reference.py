@@ -1,7 +1,8 @@
 """The knee-extensor NLP of :mod:`.knee_extensor` solved with scipy's SLSQP (a second reference).
 
 Same decision vector, same Bezier maps, same constraints and objective (eq. 2.6-2.10 plus the
-documented extra bounds), written independently in numpy with analytic Jacobians; no CasADi.
+documented extra bounds, the upward take-off among them), written independently in numpy with
+analytic Jacobians; no CasADi.
 SLSQP works on the decision vector divided by fixed scales (z0 / 0.1 m, alpha / 4 M g,
 T / 0.1 s, q / 1 rad, qdot / 10 rad/s), which leaves the problem unchanged.
 Used by the tests (a second implementation must reach the same optimum) and by the benchmark.
@@ -138,22 +139,25 @@ class SlsqpKneeExtensor:
         return jac
 
     def inequality(self, x: np.ndarray, tau_max: float, omega_max: float) -> np.ndarray:
-        """Constraints as values >= 0: torque, speed (both signs), inner-node F_z >= 0."""
+        """Constraints as values >= 0: torque, speed (both signs), inner-node F_z >= 0, and an
+        upward take-off ``z_dot(T_st) >= 0``."""
         length = self.config.link_length_m
-        _, _, fz, _, q, qd, _ = self._states(x)
+        _, zd, fz, _, q, qd, _ = self._states(x)
         c1, c12 = np.cos(q[:, 0]), np.cos(q[:, 0] + q[:, 1])
         tau_hip = -length * (c1 + c12) * fz
         tau_knee = -length * c12 * fz
         scaled = np.concatenate(
             [tau_hip / tau_max, tau_knee / tau_max, qd[:, 0] / omega_max, qd[:, 1] / omega_max]
         )
-        return np.concatenate([1.0 - scaled, 1.0 + scaled, fz[1:-1] / self.config.weight_n])
+        return np.concatenate(
+            [1.0 - scaled, 1.0 + scaled, fz[1:-1] / self.config.weight_n, zd[-1:]]
+        )
 
     def inequality_jacobian(self, x: np.ndarray, tau_max: float, omega_max: float) -> np.ndarray:
         """Jacobian of :meth:`inequality`."""
         n, length = self.n, self.config.link_length_m
         _, _, fz, acc, q, _, stance = self._states(x)
-        _, _, df = self._state_jacobians(acc, stance)
+        _, dzd, df = self._state_jacobians(acc, stance)
         q1, q2 = q[:, 0], q[:, 1]
         c1, s1, c12, s12 = np.cos(q1), np.sin(q1), np.cos(q1 + q2), np.sin(q1 + q2)
         k = np.arange(n)
@@ -173,7 +177,9 @@ class SlsqpKneeExtensor:
         force_rows = df[1:-1] / self.config.weight_n
         force_jac = np.zeros((n - 2, 6 + 4 * n))
         force_jac[:, :6] = force_rows
-        return np.vstack([-scaled, scaled, force_jac])
+        take_off_jac = np.zeros((1, 6 + 4 * n))
+        take_off_jac[0, :6] = dzd[-1]
+        return np.vstack([-scaled, scaled, force_jac, take_off_jac])
 
     def objective(self, x: np.ndarray) -> float:
         """-h_max (eq. 2.6)."""
