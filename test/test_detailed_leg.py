@@ -65,6 +65,30 @@ def test_reduces_to_the_knee_extensor():
         assert np.max(np.abs(got.hip_torque_nm)) < 1e-9
 
 
+def test_a_tiny_torque_solve_does_not_poison_later_solves():
+    """Issue 12 in the detailed model: after 0.08 N m the warm-started solves returned 0.240 m
+    at 9.7 N m and at 1e4 N m (a fall at take-off); each must equal a cold solve."""
+    detailed = DetailedLegOptimiser(_point_mass_leg())
+    later = ((9.7, 37.0), (1e4, 1e4), (6.2, 23.0))
+    cold = {}
+    for tau, omega in later:
+        detailed.reset()
+        cold[tau, omega] = detailed.solve(tau_max_nm=tau, omega_max_rad_s=omega)
+        assert cold[tau, omega].success
+    detailed.reset()
+    tiny = detailed.solve(tau_max_nm=0.08, omega_max_rad_s=37.0)
+    assert tiny.success
+    for tau, omega in later:
+        plan = detailed.solve(tau_max_nm=tau, omega_max_rad_s=omega)
+        assert plan.success, plan.status
+        assert plan.h_max_m == pytest.approx(cold[tau, omega].h_max_m, abs=1e-6), (tau, omega)
+    # The knee extensor, an independent build of the same NLP, agrees at the thesis point.
+    assert cold[9.7, 37.0].h_max_m == pytest.approx(
+        KneeExtensorOptimiser().solve(9.7, 37.0).h_max_m, rel=1e-6
+    )
+    assert tiny.extras["com_speed_to_m_s"] >= -1e-9  # the tiny jump takes off moving up
+
+
 def test_mass_matrix_matches_the_closed_form(realistic):
     dynamics = LegDynamics(realistic)
     rng = np.random.default_rng(1)

@@ -53,6 +53,12 @@ from qddleg_core.errors import ConfigError
 from qddleg_core.kinematics import inverse_kinematics
 from qddleg_core.leg import LegDescription
 from qddleg_core.optimisation._plan import plan_from_solution
+from qddleg_core.optimisation._warm_start import (
+    SolveOutcome,
+    WarmStart,
+    limits_grew,
+    limits_near,
+)
 from qddleg_core.optimisation.knee_extensor import FORCE_ORDER, KneeExtensorConfig
 from qddleg_core.plan import JumpPlan
 from qddleg_core.validation import require_positive
@@ -119,6 +125,26 @@ def reflected_inertia_kg_m2(leg: LegDescription, joint: str, gear_ratio: float) 
     """Rotor inertia of ``joint`` seen at the joint through ``gear_ratio`` (kg m^2)."""
     actuator = dataclasses.replace(leg.actuator(joint), gear_ratio=gear_ratio)
     return actuator.reflected_inertia_kg_m2
+
+
+def _plan_limits(ratio: float, knee: ActuatorLimits) -> tuple[float, float, float]:
+    """The limits a plan records: ``extras["gear_ratio"]``, ``tau_max_nm``, ``omega_max_rad_s``."""
+    omega = (
+        knee.speed_limit_rad_s
+        if knee.stall_torque_nm >= _HUGE
+        else min(knee.speed_limit_rad_s, knee.no_load_speed_rad_s)
+    )
+    return float(ratio), float(knee.peak_torque_nm), float(omega)
+
+
+def _box_limits_grew(start: tuple[float, ...], requested: tuple[float, ...]) -> bool:
+    """Whether the feasible set only grew: the same gear ratio and voltage lines, and no peak
+    torque or speed limit below the start's. Layout of the NLP's parameters:
+    ``[GR, hip peak, stall, slope, speed, knee peak, stall, slope, speed]``."""
+    if len(start) != 9 or len(requested) != 9:
+        return False
+    fixed = (0, 2, 3, 6, 7)
+    return all(start[i] == requested[i] for i in fixed) and limits_grew(start, requested)
 
 
 class LegDynamics:
@@ -230,7 +256,7 @@ class DetailedLegOptimiser:
             raise ConfigError("detailed_leg.crouch_min_height_m", "leaves no stroke")
         self._s = np.linspace(0.0, 1.0, c.node_count)
         self._basis = [bezier.bernstein_basis(FORCE_ORDER + k, self._s) for k in range(3)]
-        self._previous: np.ndarray | None = None
+        self._previous: WarmStart | None = None
         start = time.perf_counter()
         self._build()
         self.build_time_s = time.perf_counter() - start
@@ -328,6 +354,8 @@ class DetailedLegOptimiser:
             groups.append((omega / speed, -1.0, 1.0))
         groups.append((fz[1 : n - 1] / self.weight_n, 0.0, ca.inf))
         groups.append(((h_n.T - self.min_height_m) / self.max_height_m, 0.0, ca.inf))
+        # Take off moving up (the apex formula below holds only then; see knee_extensor).
+        groups.append((zcd[n - 1 :], 0.0, ca.inf))
         g = ca.vertcat(*[expr for expr, _, _ in groups])
         self._lbg = np.concatenate([np.full(int(e.shape[0]), lo) for e, lo, _ in groups])
         self._ubg = np.concatenate([np.full(int(e.shape[0]), hi) for e, _, hi in groups])
@@ -475,55 +503,115 @@ class DetailedLegOptimiser:
         Args:
             gear_ratio: External gear ratio of both joints (default: the leg's); scales the
                 motor curve and the reflected rotor inertia.
-            warm_start: A plan to start from (else the previous success, else cold).
+            warm_start: A plan to start from (else the previous success, else cold); used only
+                if it is a success solved at nearby limits (``config.warm_start_limit_ratio``).
             tau_max_nm: With ``omega_max_rad_s``: a box of limits instead of the motor curve.
             omega_max_rad_s: See ``tau_max_nm``.
 
         Returns:
             A :class:`JumpPlan` (``z_m`` hip height, ``z_dot_m_s`` hip speed, torques at the
             joints). ``extras``: ``gear_ratio``, ``z_com0_m``, ``alpha_1..4``, ``z0`` (= z_com0,
-            for knee-extensor compatible warm starts), ``com_speed_to_m_s``, ``rail_residual_n``.
+            for knee-extensor compatible warm starts), ``com_speed_to_m_s``, ``rail_residual_n``,
+            ``warm_started`` and ``cold_checked`` (1 or 0).
         """
         ratio, hip, knee = self.limits_for(gear_ratio, tau_max_nm, omega_max_rad_s)
         params = np.array([ratio, *hip.parameters(), *knee.parameters()])
-        attempts: list[np.ndarray] = []
-        if warm_start is not None:
-            attempts.append(self.decision_vector_from_plan(warm_start))
-        elif self._previous is not None:
-            attempts.append(self._previous)
-        attempts.append(self.initial_guess())
+        limits = tuple(float(v) for v in params)
         start = time.perf_counter()
-        iterations = 0
-        result: dict[str, Any] = {}
-        stats: dict[str, Any] = {}
-        for x0 in attempts:
-            result = self._solver(
-                x0=np.clip(x0, self._lbx, self._ubx),
-                p=params,
-                lbx=self._lbx,
-                ubx=self._ubx,
-                lbg=self._lbg,
-                ubg=self._ubg,
-            )
-            stats = self._solver.stats()
-            iterations += int(stats.get("iter_count", 0))
-            if stats.get("success", False):
-                break
+        warm = self._warm_start_for(limits, _plan_limits(ratio, knee), warm_start)
+        cold_checked = False
+        if warm is None:
+            outcome = self._run(self.initial_guess(), params, warm=False)
+            iterations = outcome.iterations
+        else:
+            outcome = self._run(warm.x, params, warm=True)
+            iterations = outcome.iterations
+            # This warm start is primal only, under the cold barrier settings: its iteration
+            # count says nothing about the distance travelled, so only failure and the
+            # monotonicity check trigger the cold comparison.
+            if outcome.needs_cold_check(
+                warm, _box_limits_grew(warm.limits, limits), max_iterations=None
+            ):
+                cold = self._run(self.initial_guess(), params, warm=False)
+                iterations += cold.iterations
+                cold_checked = True
+                if cold.at_least_as_good_as(outcome):
+                    outcome = cold
         elapsed = time.perf_counter() - start
-        success = bool(stats.get("success", False))
-        x_opt = np.asarray(result["x"]).reshape(-1)
-        if success:
-            self._previous = x_opt
+        if outcome.success:  # a failure keeps the previous success, and is never a start
+            self._previous = WarmStart(outcome.x, None, None, limits, outcome.h_max_m)
         return self._plan(
-            x_opt,
+            outcome.x,
             params,
             ratio,
             hip,
             knee,
-            success,
-            str(stats.get("return_status", "")),
+            outcome.success,
+            outcome.status,
             iterations,
             elapsed,
+            {
+                "warm_started": float(outcome.warm and outcome.success),
+                "cold_checked": float(cold_checked),
+            },
+        )
+
+    def _warm_start_for(
+        self,
+        limits: tuple[float, ...],
+        plan_limits: tuple[float, float, float],
+        warm_start: JumpPlan | None,
+    ) -> WarmStart | None:
+        """The start of a solve at ``limits``, or None for a cold start (the policy of
+        :mod:`._warm_start`: successes at nearby limits only)."""
+        ratio = self.config.warm_start_limit_ratio
+        previous = self._previous
+        if warm_start is None:
+            if previous is not None and limits_near(previous.limits, limits, ratio):
+                return previous
+            return None
+        x0 = self.decision_vector_from_plan(warm_start)  # raises on a plan without extras
+        if not (warm_start.success and math.isfinite(warm_start.h_max_m)):
+            return None
+        if previous is not None and previous.is_solution(x0):
+            return previous if limits_near(previous.limits, limits, ratio) else None
+        # A plan from elsewhere: compare the limits it records (gear ratio, knee torque, speed).
+        recorded = (
+            float(warm_start.extras.get("gear_ratio", math.nan)),
+            float(warm_start.tau_max_nm),
+            float(warm_start.omega_max_rad_s),
+        )
+        if not limits_near(recorded, plan_limits, ratio):
+            return None
+        return WarmStart(x0, None, None, recorded, float(warm_start.h_max_m))
+
+    def _run(self, x0: np.ndarray, params: np.ndarray, warm: bool) -> SolveOutcome:
+        """One IPOPT run from ``x0`` (clipped into the bounds)."""
+        result = self._solver(
+            x0=np.clip(x0, self._lbx, self._ubx),
+            p=params,
+            lbx=self._lbx,
+            ubx=self._ubx,
+            lbg=self._lbg,
+            ubg=self._ubg,
+        )
+        stats = self._solver.stats()
+        x_opt = np.asarray(result["x"]).reshape(-1)
+        success = bool(stats.get("success", False))
+        h_max = (
+            float(np.asarray(self._outputs(x_opt, params)[5]).reshape(-1)[0])
+            if success
+            else math.nan
+        )
+        return SolveOutcome(
+            x=x_opt,
+            lam_x=np.asarray(result["lam_x"]).reshape(-1),
+            lam_g=np.asarray(result["lam_g"]).reshape(-1),
+            success=success,
+            status=str(stats.get("return_status", "")),
+            iterations=int(stats.get("iter_count", 0)),
+            h_max_m=h_max,
+            warm=warm,
         )
 
     def _plan(
@@ -537,6 +625,7 @@ class DetailedLegOptimiser:
         status: str,
         iterations: int,
         elapsed: float,
+        run_extras: dict[str, float] | None = None,
     ) -> JumpPlan:
         h, hd, fz, tau_h, tau_k, h_max, zcd, rail = (
             np.asarray(v).reshape(-1) for v in self._outputs(x_opt, params)
@@ -549,6 +638,7 @@ class DetailedLegOptimiser:
             "foot_offset_x_m": self.offset_x_m,
             "hip_peak_torque_nm": hip.peak_torque_nm,
             "knee_peak_torque_nm": knee.peak_torque_nm,
+            **(run_extras or {}),
         }
         return plan_from_solution(
             x_opt,
@@ -564,8 +654,6 @@ class DetailedLegOptimiser:
             iterations=iterations,
             solve_time_s=elapsed,
             tau_max_nm=knee.peak_torque_nm,
-            omega_max_rad_s=knee.speed_limit_rad_s
-            if knee.stall_torque_nm >= _HUGE
-            else min(knee.speed_limit_rad_s, knee.no_load_speed_rad_s),
+            omega_max_rad_s=_plan_limits(ratio, knee)[2],
             extras=extras,
         )
