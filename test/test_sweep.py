@@ -1,8 +1,9 @@
 """The h_max sweep: grid validation, chain layout, points equal single solves, pool and Dask
-runs equal the serial run bit for bit."""
+runs equal the serial run bit for bit, and a chain through a tiny torque is not poisoned."""
 
 from __future__ import annotations
 
+import csv
 import math
 
 import pytest
@@ -116,3 +117,56 @@ def test_dask_run_on_a_local_cluster_equals_the_local_run(serial):
         result = run_sweep(GRID, KneeExtensorFactory(), scheduler=cluster.scheduler_address)
     assert result.mode == "dask"
     assert all(a.same_result(b) for a, b in zip(serial.points, result.points))
+
+
+def test_issue_12_sweep_command_gives_the_cold_optimum(tmp_path):
+    """``qddleg design sweep --out X --tau-values 0.06,9.7 --omega-values 37 --rows-per-chain 2
+    --workers 1`` gave 0.239 m at 9.7 N m (warm-started from the 0.06 N m point)."""
+    from qddleg_ros.tools import study_sweep
+
+    code = study_sweep.main(
+        [
+            "qddleg design sweep",
+            "--out",
+            str(tmp_path),
+            "--tau-values",
+            "0.06,9.7",
+            "--omega-values",
+            "37",
+            "--rows-per-chain",
+            "2",
+            "--workers",
+            "1",
+            "--no-progress",
+        ]
+    )
+    assert code == 0
+    with open(tmp_path / "sweep.csv", newline="", encoding="utf-8") as stream:
+        rows = {float(row["tau_max_nm"]): row for row in csv.DictReader(stream)}
+    assert set(rows) == {0.06, 9.7}
+    reference = KneeExtensorOptimiser().solve(9.7, 37.0)
+    assert rows[9.7]["success"] == "True"
+    assert float(rows[9.7]["h_max_m"]) == pytest.approx(reference.h_max_m, abs=1e-6)
+    assert float(rows[9.7]["h_max_m"]) > 0.85
+    assert rows[9.7]["warm_started"] == "False"  # its neighbour is 160x away: a cold start
+    if rows[0.06]["success"] == "True":  # no upward take-off exists at 0.06 N m (infeasible)
+        tiny = KneeExtensorOptimiser().solve(0.06, 37.0)
+        assert float(rows[0.06]["h_max_m"]) == pytest.approx(tiny.h_max_m, abs=1e-6)
+
+
+def test_a_chain_through_a_tiny_torque_equals_single_cold_solves():
+    tasks = [
+        GridTask(0, 0, 0.07, 37.0),
+        GridTask(1, 0, 0.08, 37.0),
+        GridTask(2, 0, 9.7, 37.0),
+        GridTask(3, 0, 1e4, 1e4),
+        GridTask(4, 0, 9.7, 37.0),
+        GridTask(4, 1, 9.7, 35.0),
+    ]
+    points = run_chain(KneeExtensorFactory(), tasks)
+    for point in points:
+        single = KneeExtensorOptimiser().solve(point.tau_max_nm, point.omega_max_rad_s)
+        assert point.success and single.success
+        assert point.h_max_m == pytest.approx(single.h_max_m, abs=1e-6), point.row()
+    # warm-started exactly where the neighbour is near (0.07 -> 0.08, 37 -> 35 rad/s)
+    assert [p.warm_started for p in points] == [False, True, False, False, False, True]

@@ -144,7 +144,9 @@ class SweepPoint:
         status: Solver status (or the reason a point was rejected).
         iterations: Solver iterations.
         solve_time_s: Wall time of the solve (s).
-        warm_started: Whether it started from its neighbour's plan.
+        warm_started: Whether its optimum came from a warm start from its neighbour's plan (a
+            neighbour at limits more than ``warm_start_limit_ratio`` away is not used: the
+            point starts cold, see ``docs/optimiser.md``).
         plan: The full plan (trajectories for the AOR), None if the point was rejected.
     """
 
@@ -431,16 +433,18 @@ def solve_point(solver: LimitSolver, task: GridTask, warm_start: JumpPlan | None
         status=str(plan.status),
         iterations=int(plan.iterations),
         solve_time_s=float(plan.solve_time_s),
-        warm_started=warm_start is not None,
+        warm_started=bool(plan.extras.get("warm_started", 0.0)),
         plan=plan,
     )
 
 
 def run_chain(factory: SolverFactory, chain: Sequence[GridTask]) -> list[SweepPoint]:
-    """Solve a chain in order, each point warm-started from the previous successful one.
+    """Solve a chain in order, each point offered the previous successful one as warm start.
 
-    The solver is reset first, so a chain's results never depend on what the process solved
-    before (that is what makes pool and Dask runs equal the serial run).
+    The solver uses that plan only if its limits are near the point's (else it starts cold), and
+    a failed point is never passed on. The solver is reset first, so a chain's results never
+    depend on what the process solved before (that is what makes pool and Dask runs equal the
+    serial run).
     """
     solver = solver_for(factory)
     solver.reset()
