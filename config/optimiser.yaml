@@ -18,3 +18,4 @@ optimiser:
     stance_time_max_s: 1.0
     solver_tolerance: 1.0e-8      # IPOPT tol
     max_iterations: 300           # IPOPT max_iter
+    warm_start_limit_ratio: 1.25  # warm-start only from limits within this factor (1: cold)

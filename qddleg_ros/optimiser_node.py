@@ -2,15 +2,18 @@
 
 * Service ``/qddleg/optimise`` (std_srvs/srv/Trigger): solves with the current parameters;
   replies ``success=True`` and a JSON summary in ``message`` (keys ``h_max``, ``h_to``,
-  ``v_to``, ``stance_time``, ``solve_time_ms``, ``iterations``, ``status`` ...; SI units), or
-  ``success=False`` and the reason (nothing is published then).
+  ``v_to``, ``stance_time``, ``solve_time_ms``, ``iterations``, ``status``, ``warm_started``,
+  ``cold_checked`` ...; SI units), or ``success=False`` and the reason (nothing is published
+  then).
 * Topic ``/qddleg/jump_plan`` (trajectory_msgs/JointTrajectory, transient-local reliable): the
   latest plan (joints rail/hip/knee; see :mod:`qddleg_msgs_py.conversions`).
 * Topic ``/diagnostics`` at 1 Hz.
 * Parameters: every :class:`~qddleg_core.optimisation.knee_extensor.KneeExtensorConfig` field,
   ``tau_max`` (N m) and ``omega_max`` (rad/s) being the effective, after-gear limits; invalid
   values are rejected with a reason and the node keeps its last good values. Changing a model
-  field rebuilds the NLP at the next solve; changing only the limits does not.
+  field rebuilds the NLP at the next solve, which then starts cold; changing only the limits
+  does not, and the solve warm-starts from the previous one if its limits are near
+  (``warm_start_limit_ratio``), else starts cold.
 
 The solve runs in its own callback group under a MultiThreadedExecutor, so parameter services
 and diagnostics stay responsive during a solve.
@@ -36,7 +39,6 @@ from qddleg_core.optimisation.knee_extensor import (
     KneeExtensorConfig,
     KneeExtensorOptimiser,
 )
-from qddleg_core.plan import JumpPlan
 from qddleg_core.records import HealthStatus
 from qddleg_msgs_py.conversions import diagnostics_to_msg, jump_plan_to_msg
 from qddleg_msgs_py.names import DIAGNOSTICS_TOPIC, JUMP_PLAN_TOPIC, OPTIMISE_SERVICE
@@ -121,6 +123,14 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
     ),
     ParameterSpec("solver_tolerance", _DEFAULTS.solver_tolerance, "IPOPT tol (-)", 1e-14, 1e-2),
     ParameterSpec("max_iterations", _DEFAULTS.max_iterations, "IPOPT max_iter (-)", 1, 100000),
+    ParameterSpec(
+        "warm_start_limit_ratio",
+        _DEFAULTS.warm_start_limit_ratio,
+        "warm-start only from a solution whose limits are within this factor; 1 = cold unless "
+        "the limits repeat (-)",
+        1.0,
+        1e6,
+    ),
 )
 
 
@@ -155,7 +165,6 @@ class OptimiserNode(Node):
         self._solves = 0
         self._failures = 0
         self._last_summary: dict[str, Any] = {}
-        self._last_plan: JumpPlan | None = None
         self._last_error = ""
         self._solve_group = MutuallyExclusiveCallbackGroup()
         self._plan_publisher = self.create_publisher(JointTrajectory, JUMP_PLAN_TOPIC, PLAN_QOS)
@@ -179,13 +188,14 @@ class OptimiserNode(Node):
         with self._lock:
             model = _model_key(config)
             if model != self._model:
+                # The new NLP starts cold: a plan of another model (re-sampled to another N,
+                # say) is no better a start than the cold guess, and could hold the solve in
+                # another local optimum (issue 12).
                 self.get_logger().info("model parameters changed: rebuilding the NLP")
                 self._optimiser = KneeExtensorOptimiser(config)
                 self._model = model
             try:
-                plan = self._optimiser.solve(
-                    config.tau_max_nm, config.omega_max_rad_s, warm_start=self._warm_start()
-                )
+                plan = self._optimiser.solve(config.tau_max_nm, config.omega_max_rad_s)
             except ConfigError as error:
                 return False, f"invalid limits: {error}"
         self._solves += 1
@@ -196,18 +206,13 @@ class OptimiserNode(Node):
             return False, json.dumps(
                 {"error": self._last_error, "status": plan.status, "iterations": plan.iterations}
             )
-        self._last_plan = plan
         self._last_error = ""
         self._plan_publisher.publish(jump_plan_to_msg(plan, self._now_s()))
         summary = plan.summary()
+        for key in ("warm_started", "cold_checked"):  # how this optimum was found (issue 12)
+            summary[key] = bool(plan.extras.get(key, 0.0))
         self._last_summary = summary
         return True, json.dumps(summary)
-
-    def _warm_start(self) -> JumpPlan | None:
-        """After a rebuild, warm-start the new NLP from the last plan (else the solver's own)."""
-        if self._last_plan is None or self._optimiser.has_previous_solution:
-            return None
-        return self._last_plan
 
     def _on_optimise(
         self, request: Trigger.Request, response: Trigger.Response

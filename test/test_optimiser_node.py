@@ -151,6 +151,53 @@ def test_optimiser_node_serves_plans(start_node, ros_node) -> None:
     assert process.alive(), process.output()
 
 
+def test_a_tiny_torque_solve_does_not_poison_the_node(start_node, ros_node) -> None:
+    """Issue 12 over ROS: set tau_max 0.06, optimise, set it back to 9.7, optimise -> 0.2398 m.
+    Every answer must equal an in-process cold solve (a fresh optimiser) at the same limits."""
+    process = start_node("optimiser", "--ros-args", "--params-file", str(CONFIG_FILE))
+    config = KneeExtensorConfig.load(CONFIG_FILE)
+
+    def cold(tau: float, omega: float, node_count: int = 50):
+        plan = KneeExtensorOptimiser(config.replace(node_count=node_count)).solve(tau, omega)
+        assert plan.success, plan.status
+        return plan
+
+    def trigger_h_max() -> float:
+        response = call_trigger(ros_node, timeout_s=30.0)
+        assert response.success, response.message
+        return float(json.loads(response.message)["h_max"])
+
+    thesis = cold(9.7, 37.0)
+    # 1. The issue's sequence, through the raw service. At 0.06 N m no upward take-off exists,
+    #    so that solve may fail; either way the next one must not be poisoned.
+    set_optimiser_parameters(ros_node, tau_max=0.06)
+    tiny = call_trigger(ros_node, timeout_s=30.0)
+    if tiny.success:
+        expected_tiny = KneeExtensorOptimiser(config).solve(0.06, 37.0)
+        assert json.loads(tiny.message)["h_max"] == pytest.approx(expected_tiny.h_max_m, abs=1e-6)
+    set_optimiser_parameters(ros_node, tau_max=9.7)
+    assert trigger_h_max() == pytest.approx(thesis.h_max_m, abs=1e-6)
+    again = json.loads(call_trigger(ros_node).message)  # the same limits: a warm re-solve
+    assert again["warm_started"] is True and again["h_max"] == pytest.approx(thesis.h_max_m)
+
+    # 2. After a successful tiny-torque solve: 1e4 / 1e4, then the thesis point again.
+    plan = optimise(ros_node, timeout_s=30.0, tau_max=0.07)
+    assert plan.h_max_m == pytest.approx(cold(0.07, 37.0).h_max_m, abs=1e-6)
+    plan = optimise(ros_node, timeout_s=30.0, tau_max=1e4, omega_max=1e4)
+    assert plan.h_max_m == pytest.approx(cold(1e4, 1e4).h_max_m, abs=1e-6)
+    plan = optimise(ros_node, timeout_s=30.0, tau_max=9.7, omega_max=37.0)
+    assert plan.h_max_m == pytest.approx(thesis.h_max_m, abs=1e-6)
+
+    # 3. Changing node_count (a rebuild) after a tiny-torque solve.
+    optimise(ros_node, timeout_s=30.0, tau_max=0.08)
+    plan = optimise(ros_node, timeout_s=30.0, tau_max=9.7)
+    assert plan.h_max_m == pytest.approx(thesis.h_max_m, abs=1e-6)
+    plan = optimise(ros_node, timeout_s=30.0, node_count=30)
+    assert plan.node_count == 30
+    assert plan.h_max_m == pytest.approx(cold(9.7, 37.0, node_count=30).h_max_m, abs=1e-6)
+    assert process.alive(), process.output()
+
+
 def test_bad_params_file_fails_cleanly(start_node, tmp_path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text(
