@@ -6,6 +6,8 @@
   a second implementation for tests and benchmarks.
 * :mod:`qddleg_core.optimisation._plan` -- ``plan_from_solution``: the decision vector and
   model outputs -> :class:`~qddleg_core.plan.JumpPlan` step the optimisers share.
+* :mod:`qddleg_core.optimisation._warm_start` -- the warm-start policy the CasADi optimisers
+  share (successes at nearby limits only; suspicious warm results checked cold).
 
 Importing this package does not import CasADi; the submodules do.
 """
