@@ -74,13 +74,17 @@ def reference_gravity_force(leg, q) -> np.ndarray:
 
 
 def mechanical_energy_j(stand: SimulatedStand) -> float:
-    """Kinetic + potential energy from pybullet's link states and the leg description."""
+    """Kinetic + potential energy from pybullet's link states and the leg description.
+
+    Rotors as the ideal armature ``1/2 GR^2 J qd^2`` of their joints. Link poses with forward
+    kinematics (pybullet's cached poses are one step old).
+    """
     p, leg = stand._p, stand.leg
     (z, q1, q2), (zd, qd1, qd2) = stand.joint_positions_velocities()
     energy = 0.5 * leg.body_mass_kg * zd**2 + leg.body_mass_kg * GRAVITY_M_S2 * z
     for link, spec in ((stand.thigh_link, leg.thigh), (stand.shank_link, leg.shank)):
         state = p.getLinkState(stand.body, link, computeLinkVelocity=1,
-                               physicsClientId=stand.client)
+                               computeForwardKinematics=1, physicsClientId=stand.client)
         v = np.asarray(state[6])
         omega = np.asarray(state[7])
         energy += 0.5 * spec.mass_kg * v @ v + 0.5 * spec.inertia_kg_m2 * omega @ omega
@@ -305,3 +309,15 @@ def test_pybullet_backend_steps_whole_physics_steps_and_carries_the_remainder():
         assert backend.health()[0].level == 0
     finally:
         backend.close()
+
+
+# --- energy balance: joint limits, rotor gears (issue 12, items 2 and 8) ---------------------
+
+
+def test_stand_energy_equals_the_leg_description_energy():
+    """mechanical_energy_j (pybullet's masses, rotor links' own speed) = the own model's."""
+    with SimulatedStand(LEG) as sim:
+        sim.reset((0.7, -1.1, 1.5), (0.4, 3.0, -5.0))
+        sim.set_setpoint(effort(0.2, -0.3))
+        sim.step(40)  # in flight: the rotor links turn with their joints
+        assert sim.mechanical_energy_j() == pytest.approx(mechanical_energy_j(sim), rel=2e-4)

@@ -11,7 +11,9 @@ pybullet facts this module works around (measured on this machine):
 * every revolute/prismatic joint starts with a velocity motor: switched off (force 0);
 * every link starts with linear/angular damping 0.04: set to 0;
 * ``appliedJointMotorTorque`` reads 0 under torque control: the stand reports what it applied;
-* URDF inertia tensors are ignored unless ``URDF_USE_INERTIA_FROM_FILE`` is passed.
+* URDF inertia tensors are ignored unless ``URDF_USE_INERTIA_FROM_FILE`` is passed;
+* ``getLinkState(s)`` without ``computeForwardKinematics`` returns the link poses of *before*
+  the last step's position update (velocities are current).
 
 Reflected rotor inertia: pybullet has no armature term. Each actuated joint gets a rotor link
 on the carriage, spinning about the joint's axis with inertia ``GR^2 J_rotor`` (the reflected
@@ -224,6 +226,11 @@ class SimulatedStand:
         self.thigh_link, self.shank_link = self.hip, self.knee
         self._actuated = [self.hip, self.knee]
         self._state_joints = [self.rail, self.hip, self.knee]
+        self._energy_links = sorted(self.joint_index.values())
+        self._energy_inertia = []
+        for link in self._energy_links:
+            info = p.getDynamicsInfo(self.body, link, physicsClientId=cid)
+            self._energy_inertia.append((float(info[0]), tuple(float(v) for v in info[2])))
         for index in self.joint_index.values():
             p.setJointMotorControl2(
                 self.body, index, p.VELOCITY_CONTROL, force=0.0, physicsClientId=cid
@@ -406,6 +413,41 @@ class SimulatedStand:
             ty += pz * gx - px * gz
             tz += px * gy - py * gx
         return np.array([fx, fy, fz]), np.array([tx, ty, tz])
+
+    def mechanical_energy_j(self) -> float:
+        """Kinetic plus gravitational potential energy (J) of everything that moves.
+
+        Summed over the simulated links (carriage, thigh, shank and the rotor links) from
+        pybullet's own masses, inertias and link velocities: ``1/2 m v.v + 1/2 w.I w + m g z``
+        (COM velocity ``v``, angular velocity ``w`` in the link's inertial frame, potential
+        zero at the world origin, the standing foot centre's height). The energy balance
+        ``E(t) - E(0) = sum(tau qd dt)`` without contact or joint-limit losses is what the
+        stand's tests check.
+        """
+        p, cid = self._p, self.client
+        # computeForwardKinematics: the cached link poses are those before the last step's
+        # position update (one step stale); the velocities are current either way.
+        states = p.getLinkStates(
+            self.body,
+            self._energy_links,
+            computeLinkVelocity=1,
+            computeForwardKinematics=1,
+            physicsClientId=cid,
+        )
+        g = self.config.gravity_m_s2
+        energy = 0.0
+        for state, (mass, inertia) in zip(states, self._energy_inertia):
+            v, w = state[6], state[7]
+            rotation = p.getMatrixFromQuaternion(state[1])
+            local = [
+                rotation[0] * w[0] + rotation[3] * w[1] + rotation[6] * w[2],
+                rotation[1] * w[0] + rotation[4] * w[1] + rotation[7] * w[2],
+                rotation[2] * w[0] + rotation[5] * w[1] + rotation[8] * w[2],
+            ]
+            energy += 0.5 * mass * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+            energy += 0.5 * sum(i * c * c for i, c in zip(inertia, local))
+            energy += mass * g * state[0][2]
+        return energy
 
     def wrench(self) -> WrenchSample:
         """The ground reaction wrench in frame ``ground`` at the current time."""
