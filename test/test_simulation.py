@@ -105,6 +105,42 @@ def vertical_momentum(stand: SimulatedStand) -> float:
     return float(momentum)
 
 
+def half_step_energy_j(stand: SimulatedStand) -> float:
+    """The stand's energy with the potential taken half a step back: ``E - g dt P_z / 2``.
+
+    pybullet integrates semi-implicit Euler (``v += a dt`` then ``q += v dt``), so its positions
+    lead its velocities by half a step. Against the trapezoidal work ``sum tau (qd_k + qd_k+1) dt
+    / 2`` the plain ``E = T + V`` then carries a boundary term ``g dt (P_z(t) - P_z(0)) / 2``
+    (0.04 % of a push-off's energy at take-off) that is no error of the dynamics;
+    ``V(z - vz dt / 2)`` removes it (``P_z``: vertical momentum).
+    """
+    gravity = stand.config.gravity_m_s2
+    return stand.mechanical_energy_j() - 0.5 * stand.dt_s * gravity * vertical_momentum(stand)
+
+
+def run_energy_balance(stand: SimulatedStand, steps: int, setpoint=None):
+    """Step ``steps`` times; per step the energy gained beyond the motors' work (J).
+
+    Returns ``(gain, work, positions)``: ``gain[k] = E*(k) - E*(0) - W(k)`` with ``E*`` from
+    :func:`half_step_energy_j` and ``W`` the trapezoidal work of the applied joint torques;
+    ``positions[k]`` = (z, q_hip, q_knee). ``setpoint(k)``, if given, is applied before step k.
+    """
+    e0 = half_step_energy_j(stand)
+    qd = stand.joint_positions_velocities()[1][1:]
+    work = 0.0
+    gain, positions = np.empty(steps), np.empty((steps, 3))
+    for k in range(steps):
+        if setpoint is not None:
+            stand.set_setpoint(setpoint(k))
+        stand.step(1)
+        q_now, qd_now = stand.joint_positions_velocities()
+        work += float(stand.applied_torque_nm @ (0.5 * (qd + qd_now[1:]))) * stand.dt_s
+        qd = qd_now[1:]
+        gain[k] = half_step_energy_j(stand) - e0 - work
+        positions[k] = q_now
+    return gain, work, positions
+
+
 @pytest.fixture(scope="module")
 def stand():
     with SimulatedStand(LEG) as simulated:
@@ -321,3 +357,45 @@ def test_stand_energy_equals_the_leg_description_energy():
         sim.set_setpoint(effort(0.2, -0.3))
         sim.step(40)  # in flight: the rotor links turn with their joints
         assert sim.mechanical_energy_j() == pytest.approx(mechanical_energy_j(sim), rel=2e-4)
+
+
+# (hip, knee) torque signs at peak torque: together they press every stop of both joints --
+# hip upper (0 rad) and lower (-3.1 rad), knee lower (0.15 rad) and upper (2.9 rad) -- and
+# (+, +) folds the leg up so the carriage falls onto the rail's end stop at z = 0. (0, -) is the
+# issue's case: the extending knee pins the hip on its 0 rad stop.
+LIMIT_PATTERNS = [(1, 1), (1, -1), (0, -1), (-1, 1), (-1, -1)]
+
+
+@pytest.mark.parametrize("leg", [LEG, LEG_KE], ids=["realistic", "knee_extensor"])
+def test_running_every_joint_into_its_limits_makes_no_energy(leg):
+    """Peak torque into every stop, standing and in the air: no energy beyond the motors' work.
+
+    A hard stop is inelastic, so E*(t) - E*(0) - W(t) may only fall, up to one Baumgarte push-back
+    of a stop's one-step overshoot against the load: tau_peak * omega_max * dt. Before the fix the
+    leg pinned on its hip stop lifted the carriage to 100 m/s on the knee-extensor stand (and
+    with hip and knee at peak torque on the realistic one): gains of kilojoules. The joints end
+    inside their ranges (an overshoot deeper than 0.04 rad used to stay beyond the stop).
+    """
+    peak = max(leg.hip_actuator.envelope.peak_torque_nm, leg.knee_actuator.envelope.peak_torque_nm)
+    limits = [leg.hip_limits, leg.knee_limits]
+    speed = max(lim.velocity_max_rad_s for lim in limits)
+    reached = set()
+    with SimulatedStand(leg) as sim:
+        allowance = peak * speed * sim.dt_s
+        for hip_sign, knee_sign in LIMIT_PATTERNS:
+            for start in (None, (0.6, -1.2, 1.6)):  # standing, in the air
+                sim.reset(start)
+                sim.set_setpoint(effort(hip_sign * peak, knee_sign * peak))
+                gain, work, positions = run_energy_balance(sim, int(0.4 / sim.dt_s))
+                case = f"tau ({hip_sign:+d}, {knee_sign:+d}) x {peak:.2f} N m from {start}"
+                made = gain.max()
+                assert made <= allowance, f"{case}: {made:.4f} J made, W = {work:.3f} J"
+                for j, lim in enumerate(limits):
+                    q = positions[:, 1 + j]
+                    reached |= {(j, "min")} if q.min() <= lim.position_min_rad + 1e-3 else set()
+                    reached |= {(j, "max")} if q.max() >= lim.position_max_rad - 1e-3 else set()
+                    inside = lim.position_min_rad - 0.01 <= q[-1] <= lim.position_max_rad + 0.01
+                    assert inside, f"{case}: joint {j} ends at {q[-1]:.4f} rad"
+                reached |= {("rail", "min")} if positions[:, 0].min() <= 1e-3 else set()
+                assert positions[-1, 0] >= -0.01, f"{case}: carriage below its end stop"
+    assert reached == {(0, "min"), (0, "max"), (1, "min"), (1, "max"), ("rail", "min")}

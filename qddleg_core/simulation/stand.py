@@ -12,6 +12,12 @@ pybullet facts this module works around (measured on this machine):
 * every link starts with linear/angular damping 0.04: set to 0;
 * ``appliedJointMotorTorque`` reads 0 under torque control: the stand reports what it applied;
 * URDF inertia tensors are ignored unless ``URDF_USE_INERTIA_FROM_FILE`` is passed;
+* every multibody clamps each generalised velocity to +-100 (rad/s or m/s) after the
+  unconstrained update, *before* the constraints act: raised to :data:`MAX_JOINT_SPEED` (on the
+  knee-extensor stand that clamp turned a pinned hip into a perpetual lift of the carriage);
+* with split impulse on (its default) a joint-limit overshoot deeper than 0.04 rad is never
+  pushed back (the multibody solver drops the split position term): split impulse is off
+  (it changes nothing else here: multibody contacts never split);
 * ``getLinkState(s)`` without ``computeForwardKinematics`` returns the link poses of *before*
   the last step's position update (velocities are current).
 
@@ -50,6 +56,20 @@ from qddleg_core.kinematics import inverse_kinematics
 from qddleg_core.leg import LegDescription
 from qddleg_core.records import LegState, WrenchSample
 from qddleg_core.simulation.urdf import leg_urdf, stand_geometry
+
+MAX_JOINT_SPEED = 1.0e5
+"""Clamp on every generalised velocity of the stand (rad/s, m/s): pybullet's 100 made energy.
+
+A btMultiBody clamps each coordinate of its velocity to +-100 after the unconstrained update
+and before the constraints (joint limits, rotor gears, contact) are solved. On the knee-extensor
+stand (15 g links, no rotor inertia) one 0.25 ms step of 9.7 N m at the knee gives the knee
+-134 rad/s while the hip sits on its 0 rad stop; the clamp cuts it to -100 along the knee
+coordinate alone, and the hip stop's impulse applied to that inconsistent velocity leaves the
+knee at rest and the carriage 0.042 m/s faster every step (167 m/s^2 with no ground force).
+1e5 is 500x the largest joint speed of the limit tests at 4 kHz (about 200 rad/s, a free step
+of the light knee-extensor links) and still 18x that step at the slowest physics rate (100 Hz);
+it only keeps a diverging simulation finite.
+"""
 
 
 def _flush_c_streams() -> None:
@@ -201,7 +221,9 @@ class SimulatedStand:
         cid = self.client
         p.setTimeStep(self.dt_s, physicsClientId=cid)
         p.setPhysicsEngineParameter(
-            numSolverIterations=self.config.solver_iterations, physicsClientId=cid
+            numSolverIterations=self.config.solver_iterations,
+            useSplitImpulse=0,
+            physicsClientId=cid,
         )
         p.setGravity(0.0, 0.0, -self.config.gravity_m_s2, physicsClientId=cid)
         with tempfile.NamedTemporaryFile("w", suffix=".urdf", delete=False) as stream:
@@ -239,6 +261,7 @@ class SimulatedStand:
             p.changeDynamics(
                 self.body, link, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid
             )
+        p.changeDynamics(self.body, -1, maxJointVelocity=MAX_JOINT_SPEED, physicsClientId=cid)
         if self.geometry.with_rotors:
             for joint, rotor in (("hip", "hip_rotor"), ("knee", "knee_rotor")):
                 constraint = p.createConstraint(
