@@ -25,5 +25,5 @@ sim_bridge:
     restitution: 0.0               # plastic impacts
     contact_stiffness_n_per_m: 0.0 # 0 = pybullet's rigid contact
     contact_damping_n_s_per_m: 0.0
-    solver_iterations: 10          # pybullet default 50; 10 is as accurate here, 2x faster
+    solver_iterations: 30          # pybullet default 50; 30 converges the rotor gears
     reflected_inertia: true        # rotor links carrying GR^2 J on each actuated joint

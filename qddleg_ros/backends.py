@@ -29,7 +29,7 @@ PYBULLET_PARAMETERS: list[ParameterSpec] = [
     ParameterSpec("contact_damping_n_s_per_m", 0.0,
                   "foot-ground contact damping (N s/m), used with a stiffness > 0", 0.0, 1e7,
                   read_only=True),
-    ParameterSpec("solver_iterations", 10, "pybullet constraint-solver iterations per step",
+    ParameterSpec("solver_iterations", 30, "pybullet constraint-solver iterations per step",
                   1, 1000, read_only=True),
     ParameterSpec("reflected_inertia", True,
                   "model each actuator's reflected rotor inertia GR^2 J (rotor links)",

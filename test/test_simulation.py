@@ -399,3 +399,49 @@ def test_running_every_joint_into_its_limits_makes_no_energy(leg):
                 reached |= {("rail", "min")} if positions[:, 0].min() <= 1e-3 else set()
                 assert positions[-1, 0] >= -0.01, f"{case}: carriage below its end stop"
     assert reached == {(0, "min"), (0, "max"), (1, "min"), (1, "max"), ("rail", "min")}
+
+
+@pytest.mark.parametrize("name", ["realistic", "knee_extensor"])
+def test_push_off_energy_balance_within_a_tenth_of_a_percent(name):
+    """The optimiser's push-off, open loop (plan torque + the controller's PD): E* - W < 0.1 %.
+
+    On the realistic leg the rotor links' gear constraints converge slowly against the foot
+    contact; 10 solver iterations made 0.57 % more energy than the motors' work (the rotors ran
+    up to 1 rad/s ahead of their joints). The knee-extensor stand has no rotors (control case).
+    """
+    pytest.importorskip("casadi")
+    from qddleg_core.controller import ControllerConfig, PlanTrajectory
+    from qddleg_core.optimisation.knee_extensor import KneeExtensorConfig, KneeExtensorOptimiser
+
+    config = KneeExtensorConfig.load()
+    if name == "realistic":
+        from qddleg_core.optimisation.detailed_leg import DetailedLegOptimiser
+
+        leg, plan = LEG, DetailedLegOptimiser(LEG, config).solve()
+    else:
+        leg, plan = LEG_KE, KneeExtensorOptimiser(config).solve(9.7, 37.0)
+    assert plan.success, plan.status
+    trajectory = PlanTrajectory(plan)
+    gains = ControllerConfig()
+    kp, kd = np.array(gains.kp_nm_per_rad), np.array(gains.kd_nm_s_per_rad)
+    with SimulatedStand(leg) as sim:
+        start = trajectory.sample(0.0)
+        sim.reset((float(plan.z_m[0]), *map(float, start.position_rad)))
+        per_ms = round(1e-3 / sim.dt_s)  # the controller's 1 kHz commands
+        samples = {}
+
+        def setpoint(k: int) -> ActuatorSetpoint:
+            i = k // per_ms
+            if i not in samples:
+                ref = trajectory.sample(i * per_ms * sim.dt_s)
+                samples[i] = ActuatorSetpoint(
+                    ref.position_rad, ref.velocity_rad_s, kp, kd, ref.torque_nm
+                )
+            return samples[i]
+
+        gain, work, positions = run_energy_balance(
+            sim, int(trajectory.duration_s / sim.dt_s), setpoint
+        )
+        assert sim.wrench().force[2] > 0.0  # still pushing: the window is the stance
+    assert positions[-1, 0] > plan.z_m[0] + 0.03  # it really pushed off
+    assert abs(gain[-1]) <= 1e-3 * work, f"{100 * gain[-1] / work:+.3f} % of W = {work:.3f} J"

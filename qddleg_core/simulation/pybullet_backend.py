@@ -81,7 +81,7 @@ def stand_config_from_parameters(parameters: Mapping[str, Any]) -> StandConfig:
         contact=contact,
         reflected_inertia=bool(parameters.get("reflected_inertia", True)),
         gui=bool(parameters.get("gui", False)),
-        solver_iterations=int(parameters.get("solver_iterations", 10)),
+        solver_iterations=int(parameters.get("solver_iterations", 30)),
     )
 
 

@@ -155,9 +155,11 @@ class StandConfig:
         clip_to_envelope: Clip torques to the actuator envelopes (off only for tests).
         gravity_m_s2: Gravitational acceleration (m/s^2), acting along -z.
         gui: Open pybullet's GUI (needs a display) instead of DIRECT.
-        solver_iterations: Constraint-solver iterations per step. pybullet's default is 50;
-            10 runs about twice as fast here and gives the same accelerations (to 1e-5) and
-            momentum balance (to 1e-6) in the physics tests.
+        solver_iterations: Constraint-solver (Gauss-Seidel) iterations per step, pybullet's
+            default 50. The rotor gear constraints converge against the foot contact by about
+            0.87 per iteration; 30 keeps a push-off's energy within 0.052 % of the motors' work
+            on the realistic leg (10: 0.575 %; converged 0.018 %) at 0.72-0.85x the speed of 10
+            (docs/simulation.md).
     """
 
     physics_rate_hz: float = 4000.0
@@ -166,7 +168,7 @@ class StandConfig:
     clip_to_envelope: bool = True
     gravity_m_s2: float = GRAVITY_M_S2
     gui: bool = False
-    solver_iterations: int = 10
+    solver_iterations: int = 30
 
     def __post_init__(self) -> None:
         if not 1 <= self.solver_iterations <= 1000:
