@@ -8,6 +8,11 @@
 2. The bridge in real-time mode at 1 kHz (``qddleg sim-bridge`` in its own process):
    publishing period and jitter |period - 1 ms| (p50 / p99 / max) measured by a subscriber in
    this process, from arrival times, and from the header stamps the bridge wrote.
+3. Solver iterations against accuracy and speed (``--iterations``, or ``iterations`` alone): the
+   optimiser's push-off on both legs, open loop (plan torque + the controller's stance PD at
+   1 kHz), energy gained beyond the motors' work over the stance in % of that work (potential
+   half a step back, as in test/test_simulation.py), the rotors' largest lead over their
+   joints, and the bridge pattern's speed.
 """
 
 from __future__ import annotations
@@ -156,7 +161,89 @@ def realtime_jitter(duration_s: float = 10.0, priority: int = 0) -> dict[str, np
             "bridge": bridge_timing}
 
 
+def push_off_energy_balance(leg_name: str, iterations: int) -> tuple[float, float]:
+    """The optimiser's push-off on ``leg_name``: (E* - E*0 - W) / W in %, max rotor lead."""
+    from qddleg_core.controller import ControllerConfig, PlanTrajectory
+    from qddleg_core.leg import config_path
+    from qddleg_core.optimisation.knee_extensor import KneeExtensorConfig, KneeExtensorOptimiser
+
+    config = KneeExtensorConfig.load()
+    if leg_name == "realistic":
+        from qddleg_core.optimisation.detailed_leg import DetailedLegOptimiser
+
+        leg = load_leg_description()
+        plan = DetailedLegOptimiser(leg, config).solve()
+    else:
+        leg = load_leg_description(config_path("leg_knee_extensor.yaml"))
+        plan = KneeExtensorOptimiser(config).solve(9.7, 37.0)
+    trajectory = PlanTrajectory(plan)
+    gains = ControllerConfig()
+    kp, kd = np.array(gains.kp_nm_per_rad), np.array(gains.kd_nm_s_per_rad)
+    with SimulatedStand(leg, StandConfig(physics_rate_hz=RATE_HZ,
+                                         solver_iterations=iterations)) as stand:
+        p, cid, dt = stand._p, stand.client, stand.dt_s
+        start = trajectory.sample(0.0)
+        stand.reset((float(plan.z_m[0]), *map(float, start.position_rad)))
+        rotors = [stand.joint_index[n] for n in ("hip_rotor", "knee_rotor")
+                  if n in stand.joint_index]
+
+        def energy() -> float:  # potential half a step back (semi-implicit Euler)
+            return (stand.mechanical_energy_j()
+                    - 0.5 * dt * stand.config.gravity_m_s2 * stand.vertical_momentum_kg_m_s())
+
+        e0, work, lead = energy(), 0.0, 0.0
+        qd = stand.joint_positions_velocities()[1][1:]
+        per_ms = round(1e-3 / dt)
+        for k in range(int(trajectory.duration_s / dt)):
+            if k % per_ms == 0:
+                ref = trajectory.sample(k * dt)
+                stand.set_setpoint(ActuatorSetpoint(ref.position_rad, ref.velocity_rad_s, kp, kd,
+                                                    ref.torque_nm))
+            stand.step(1)
+            qd_now = stand.joint_positions_velocities()[1][1:]
+            work += float(stand.applied_torque_nm @ (0.5 * (qd + qd_now))) * dt
+            qd = qd_now
+            for rotor, joint_speed in zip(rotors, qd):
+                rotor_speed = p.getJointState(stand.body, rotor, physicsClientId=cid)[1]
+                lead = max(lead, abs(rotor_speed - joint_speed))
+        return 100.0 * (energy() - e0 - work) / work, lead
+
+
+def bridge_speed(iterations: int) -> tuple[float, float]:
+    """x real time (wall, CPU) of the bridge pattern in stance at ``iterations`` (best of 3)."""
+    with SimulatedStand(load_leg_description(), StandConfig(physics_rate_hz=RATE_HZ,
+                                                            solver_iterations=iterations)) as s:
+        backend = PybulletBackend(s)
+        best_wall = best_cpu = 0.0
+        for _ in range(3):
+            _standing(s)
+            started, started_cpu = time.perf_counter(), time.process_time()
+            for _ in range(int(SIM_SECONDS * 1000)):
+                backend.advance(1e-3)
+                backend.read()
+            best_wall = max(best_wall, SIM_SECONDS / (time.perf_counter() - started))
+            best_cpu = max(best_cpu, SIM_SECONDS / (time.process_time() - started_cpu))
+    return best_wall, best_cpu
+
+
+def solver_iterations_table(iterations: tuple[int, ...] = (10, 20, 30, 40, 50)) -> None:
+    """Print push-off energy balance, rotor lead and bridge speed per solver iteration count."""
+    print(f"\nsolver iterations: push-off energy gained beyond the motors' work (% of W), "
+          f"default {StandConfig().solver_iterations}")
+    print(f"{'iterations':>10} {'realistic %':>12} {'rotor lead rad/s':>17} "
+          f"{'knee-ext. %':>12} {'bridge x real (wall/cpu)':>25}")
+    for count in iterations:
+        realistic, lead = push_off_energy_balance("realistic", count)
+        knee_extensor, _ = push_off_energy_balance("knee_extensor", count)
+        wall, cpu = bridge_speed(count)
+        print(f"{count:>10} {realistic:>+12.3f} {lead:>17.3f} {knee_extensor:>+12.3f} "
+              f"{wall:>16.1f} / {cpu:.1f}")
+
+
 def main() -> None:
+    if sys.argv[1:] in (["--iterations"], ["iterations"]):
+        solver_iterations_table()
+        return
     print("Headless pybullet stand, 4 kHz physics, 1 s simulated stance (best of 3)")
     print("(x real time = simulated s per wall-clock s; per CPU s of this process alongside)")
     print(f"{'pattern':<32} {'x real (wall)':>14} {'x real (cpu)':>13}")
@@ -180,6 +267,7 @@ def main() -> None:
             print(f"{'bridge publish period':<22} {bridge['publish_period_p50_ms']:>8} "
                   f"{bridge['publish_period_p99_ms']:>8} {bridge['publish_period_max_ms']:>8}"
                   f"   (in the bridge process; overruns {bridge.get('overruns', '?')})")
+    solver_iterations_table()
     print(f"\nload average while measuring: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
 
 

@@ -474,6 +474,13 @@ class SimulatedStand:
             energy += mass * g * state[0][2]
         return energy
 
+    def vertical_momentum_kg_m_s(self) -> float:
+        """Vertical momentum (kg m/s) of everything that moves, from pybullet's link states."""
+        states = self._p.getLinkStates(
+            self.body, self._energy_links, computeLinkVelocity=1, physicsClientId=self.client
+        )
+        return sum(mass * state[6][2] for state, (mass, _) in zip(states, self._energy_inertia))
+
     def wrench(self) -> WrenchSample:
         """The ground reaction wrench in frame ``ground`` at the current time."""
         force, torque = self.ground_force()
