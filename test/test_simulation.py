@@ -351,12 +351,13 @@ def test_pybullet_backend_steps_whole_physics_steps_and_carries_the_remainder():
 
 
 def test_stand_energy_equals_the_leg_description_energy():
-    """mechanical_energy_j (pybullet's masses, rotor links' own speed) = the own model's."""
+    """mechanical_energy_j and vertical momentum (pybullet's masses, rotors' own speed) = own."""
     with SimulatedStand(LEG) as sim:
         sim.reset((0.7, -1.1, 1.5), (0.4, 3.0, -5.0))
         sim.set_setpoint(effort(0.2, -0.3))
         sim.step(40)  # in flight: the rotor links turn with their joints
         assert sim.mechanical_energy_j() == pytest.approx(mechanical_energy_j(sim), rel=2e-4)
+        assert sim.vertical_momentum_kg_m_s() == pytest.approx(vertical_momentum(sim), rel=1e-9)
 
 
 # (hip, knee) torque signs at peak torque: together they press every stop of both joints --
