@@ -73,13 +73,17 @@ def reference_gravity_force(leg, q) -> np.ndarray:
 
 
 def mechanical_energy_j(stand: SimulatedStand) -> float:
-    """Kinetic + potential energy from pybullet's link states and the leg description."""
+    """Kinetic + potential energy from pybullet's link states and the leg description.
+
+    Rotors as the ideal armature ``1/2 GR^2 J qd^2`` of their joints. Link poses with forward
+    kinematics (pybullet's cached poses are one step old).
+    """
     p, leg = stand._p, stand.leg
     (z, q1, q2), (zd, qd1, qd2) = stand.joint_positions_velocities()
     energy = 0.5 * leg.body_mass_kg * zd**2 + leg.body_mass_kg * GRAVITY_M_S2 * z
     for link, spec in ((stand.thigh_link, leg.thigh), (stand.shank_link, leg.shank)):
         state = p.getLinkState(stand.body, link, computeLinkVelocity=1,
-                               physicsClientId=stand.client)
+                               computeForwardKinematics=1, physicsClientId=stand.client)
         v = np.asarray(state[6])
         omega = np.asarray(state[7])
         energy += 0.5 * spec.mass_kg * v @ v + 0.5 * spec.inertia_kg_m2 * omega @ omega
@@ -98,6 +102,42 @@ def vertical_momentum(stand: SimulatedStand) -> float:
                                physicsClientId=stand.client)
         momentum += spec.mass_kg * state[6][2]
     return float(momentum)
+
+
+def half_step_energy_j(stand: SimulatedStand) -> float:
+    """The stand's energy with the potential taken half a step back: ``E - g dt P_z / 2``.
+
+    pybullet integrates semi-implicit Euler (``v += a dt`` then ``q += v dt``), so its positions
+    lead its velocities by half a step. Against the trapezoidal work ``sum tau (qd_k + qd_k+1) dt
+    / 2`` the plain ``E = T + V`` then carries a boundary term ``g dt (P_z(t) - P_z(0)) / 2``
+    (0.04 % of a push-off's energy at take-off) that is no error of the dynamics;
+    ``V(z - vz dt / 2)`` removes it (``P_z``: vertical momentum).
+    """
+    gravity = stand.config.gravity_m_s2
+    return stand.mechanical_energy_j() - 0.5 * stand.dt_s * gravity * vertical_momentum(stand)
+
+
+def run_energy_balance(stand: SimulatedStand, steps: int, setpoint=None):
+    """Step ``steps`` times; per step the energy gained beyond the motors' work (J).
+
+    Returns ``(gain, work, positions)``: ``gain[k] = E*(k) - E*(0) - W(k)`` with ``E*`` from
+    :func:`half_step_energy_j` and ``W`` the trapezoidal work of the applied joint torques;
+    ``positions[k]`` = (z, q_hip, q_knee). ``setpoint(k)``, if given, is applied before step k.
+    """
+    e0 = half_step_energy_j(stand)
+    qd = stand.joint_positions_velocities()[1][1:]
+    work = 0.0
+    gain, positions = np.empty(steps), np.empty((steps, 3))
+    for k in range(steps):
+        if setpoint is not None:
+            stand.set_setpoint(setpoint(k))
+        stand.step(1)
+        q_now, qd_now = stand.joint_positions_velocities()
+        work += float(stand.applied_torque_nm @ (0.5 * (qd + qd_now[1:]))) * stand.dt_s
+        qd = qd_now[1:]
+        gain[k] = half_step_energy_j(stand) - e0 - work
+        positions[k] = q_now
+    return gain, work, positions
 
 
 @pytest.fixture(scope="module")
@@ -313,3 +353,104 @@ def test_pybullet_backend_steps_whole_physics_steps_and_carries_the_remainder():
         assert backend.health()[0].level == 0
     finally:
         backend.close()
+
+
+# --- energy balance: joint limits, rotor gears (issue 12, items 2 and 8) ---------------------
+
+
+def test_stand_energy_equals_the_leg_description_energy():
+    """mechanical_energy_j and vertical momentum (pybullet's masses, rotors' own speed) = own."""
+    with SimulatedStand(LEG) as sim:
+        sim.reset((0.7, -1.1, 1.5), (0.4, 3.0, -5.0))
+        sim.set_setpoint(effort(0.2, -0.3))
+        sim.step(40)  # in flight: the rotor links turn with their joints
+        assert sim.mechanical_energy_j() == pytest.approx(mechanical_energy_j(sim), rel=2e-4)
+        assert sim.vertical_momentum_kg_m_s() == pytest.approx(vertical_momentum(sim), rel=1e-9)
+
+
+# (hip, knee) torque signs at peak torque: together they press every stop of both joints --
+# hip upper (0 rad) and lower (-3.1 rad), knee lower (0.15 rad) and upper (2.9 rad) -- and
+# (+, +) folds the leg up so the carriage falls onto the rail's end stop at z = 0. (0, -) is the
+# issue's case: the extending knee pins the hip on its 0 rad stop.
+LIMIT_PATTERNS = [(1, 1), (1, -1), (0, -1), (-1, 1), (-1, -1)]
+
+
+@pytest.mark.parametrize("leg", [LEG, LEG_KE], ids=["realistic", "knee_extensor"])
+def test_running_every_joint_into_its_limits_makes_no_energy(leg):
+    """Peak torque into every stop, standing and in the air: no energy beyond the motors' work.
+
+    A hard stop is inelastic, so E*(t) - E*(0) - W(t) may only fall, up to one Baumgarte push-back
+    of a stop's one-step overshoot against the load: tau_peak * omega_max * dt. Before the fix the
+    leg pinned on its hip stop lifted the carriage to 100 m/s on the knee-extensor stand (and
+    with hip and knee at peak torque on the realistic one): gains of kilojoules. The joints end
+    inside their ranges (an overshoot deeper than 0.04 rad used to stay beyond the stop).
+    """
+    peak = max(leg.hip_actuator.envelope.peak_torque_nm, leg.knee_actuator.envelope.peak_torque_nm)
+    limits = [leg.hip_limits, leg.knee_limits]
+    speed = max(lim.velocity_max_rad_s for lim in limits)
+    reached = set()
+    with SimulatedStand(leg) as sim:
+        allowance = peak * speed * sim.dt_s
+        for hip_sign, knee_sign in LIMIT_PATTERNS:
+            for start in (None, (0.6, -1.2, 1.6)):  # standing, in the air
+                sim.reset(start)
+                sim.set_setpoint(effort(hip_sign * peak, knee_sign * peak))
+                gain, work, positions = run_energy_balance(sim, int(0.4 / sim.dt_s))
+                case = f"tau ({hip_sign:+d}, {knee_sign:+d}) x {peak:.2f} N m from {start}"
+                made = gain.max()
+                assert made <= allowance, f"{case}: {made:.4f} J made, W = {work:.3f} J"
+                for j, lim in enumerate(limits):
+                    q = positions[:, 1 + j]
+                    reached |= {(j, "min")} if q.min() <= lim.position_min_rad + 1e-3 else set()
+                    reached |= {(j, "max")} if q.max() >= lim.position_max_rad - 1e-3 else set()
+                    inside = lim.position_min_rad - 0.01 <= q[-1] <= lim.position_max_rad + 0.01
+                    assert inside, f"{case}: joint {j} ends at {q[-1]:.4f} rad"
+                reached |= {("rail", "min")} if positions[:, 0].min() <= 1e-3 else set()
+                assert positions[-1, 0] >= -0.01, f"{case}: carriage below its end stop"
+    assert reached == {(0, "min"), (0, "max"), (1, "min"), (1, "max"), ("rail", "min")}
+
+
+@pytest.mark.parametrize("name", ["realistic", "knee_extensor"])
+def test_push_off_energy_balance_within_a_tenth_of_a_percent(name):
+    """The optimiser's push-off, open loop (plan torque + the controller's PD): E* - W < 0.1 %.
+
+    On the realistic leg the rotor links' gear constraints converge slowly against the foot
+    contact; 10 solver iterations made 0.57 % more energy than the motors' work (the rotors ran
+    up to 1 rad/s ahead of their joints). The knee-extensor stand has no rotors (control case).
+    """
+    pytest.importorskip("casadi")
+    from qddleg_core.controller import ControllerConfig, PlanTrajectory
+    from qddleg_core.optimisation.knee_extensor import KneeExtensorConfig, KneeExtensorOptimiser
+
+    config = KneeExtensorConfig.load()
+    if name == "realistic":
+        from qddleg_core.optimisation.detailed_leg import DetailedLegOptimiser
+
+        leg, plan = LEG, DetailedLegOptimiser(LEG, config).solve()
+    else:
+        leg, plan = LEG_KE, KneeExtensorOptimiser(config).solve(9.7, 37.0)
+    assert plan.success, plan.status
+    trajectory = PlanTrajectory(plan)
+    gains = ControllerConfig()
+    kp, kd = np.array(gains.kp_nm_per_rad), np.array(gains.kd_nm_s_per_rad)
+    with SimulatedStand(leg) as sim:
+        start = trajectory.sample(0.0)
+        sim.reset((float(plan.z_m[0]), *map(float, start.position_rad)))
+        per_ms = round(1e-3 / sim.dt_s)  # the controller's 1 kHz commands
+        samples = {}
+
+        def setpoint(k: int) -> ActuatorSetpoint:
+            i = k // per_ms
+            if i not in samples:
+                ref = trajectory.sample(i * per_ms * sim.dt_s)
+                samples[i] = ActuatorSetpoint(
+                    ref.position_rad, ref.velocity_rad_s, kp, kd, ref.torque_nm
+                )
+            return samples[i]
+
+        gain, work, positions = run_energy_balance(
+            sim, int(trajectory.duration_s / sim.dt_s), setpoint
+        )
+        assert sim.wrench().force[2] > 0.0  # still pushing: the window is the stance
+    assert positions[-1, 0] > plan.z_m[0] + 0.03  # it really pushed off
+    assert abs(gain[-1]) <= 1e-3 * work, f"{100 * gain[-1] / work:+.3f} % of W = {work:.3f} J"

@@ -13,7 +13,15 @@ pybullet facts this module works around (measured on this machine):
 * every revolute/prismatic joint starts with a velocity motor: switched off (force 0);
 * every link starts with linear/angular damping 0.04: set to 0;
 * ``appliedJointMotorTorque`` reads 0 under torque control: the stand reports what it applied;
-* URDF inertia tensors are ignored unless ``URDF_USE_INERTIA_FROM_FILE`` is passed.
+* URDF inertia tensors are ignored unless ``URDF_USE_INERTIA_FROM_FILE`` is passed;
+* every multibody clamps each generalised velocity to +-100 (rad/s or m/s) after the
+  unconstrained update, *before* the constraints act: raised to :data:`MAX_JOINT_SPEED` (on the
+  knee-extensor stand that clamp turned a pinned hip into a perpetual lift of the carriage);
+* with split impulse on (its default) a joint-limit overshoot deeper than 0.04 rad is never
+  pushed back (the multibody solver drops the split position term): split impulse is off
+  (it changes nothing else here: multibody contacts never split);
+* ``getLinkState(s)`` without ``computeForwardKinematics`` returns the link poses of *before*
+  the last step's position update (velocities are current).
 
 Reflected rotor inertia: pybullet has no armature term. Each actuated joint gets a rotor link
 on the carriage, spinning about the joint's axis with inertia ``GR^2 J_rotor`` (the reflected
@@ -49,6 +57,20 @@ from qddleg_core.kinematics import inverse_kinematics
 from qddleg_core.leg import LegDescription
 from qddleg_core.records import LegState, WrenchSample
 from qddleg_core.simulation.urdf import leg_urdf, stand_geometry
+
+MAX_JOINT_SPEED = 1.0e5
+"""Clamp on every generalised velocity of the stand (rad/s, m/s): pybullet's 100 made energy.
+
+A btMultiBody clamps each coordinate of its velocity to +-100 after the unconstrained update
+and before the constraints (joint limits, rotor gears, contact) are solved. On the knee-extensor
+stand (15 g links, no rotor inertia) one 0.25 ms step of 9.7 N m at the knee gives the knee
+-134 rad/s while the hip sits on its 0 rad stop; the clamp cuts it to -100 along the knee
+coordinate alone, and the hip stop's impulse applied to that inconsistent velocity leaves the
+knee at rest and the carriage 0.042 m/s faster every step (167 m/s^2 with no ground force).
+1e5 is 500x the largest joint speed of the limit tests at 4 kHz (about 200 rad/s, a free step
+of the light knee-extensor links) and still 18x that step at the slowest physics rate (100 Hz);
+it only keeps a diverging simulation finite.
+"""
 
 
 def _flush_c_streams() -> None:
@@ -134,9 +156,11 @@ class StandConfig:
         clip_to_envelope: Clip torques to the actuator envelopes (off only for tests).
         gravity_m_s2: Gravitational acceleration (m/s^2), acting along -z.
         gui: Open pybullet's GUI (needs a display) instead of DIRECT.
-        solver_iterations: Constraint-solver iterations per step. pybullet's default is 50;
-            10 runs about twice as fast here and gives the same accelerations (to 1e-5) and
-            momentum balance (to 1e-6) in the physics tests.
+        solver_iterations: Constraint-solver (Gauss-Seidel) iterations per step, pybullet's
+            default 50. The rotor gear constraints converge against the foot contact by about
+            0.87 per iteration; 30 keeps a push-off's energy within 0.052 % of the motors' work
+            on the realistic leg (10: 0.575 %; converged 0.018 %) at 0.72-0.85x the speed of 10
+            (docs/simulation.md).
     """
 
     physics_rate_hz: float = 4000.0
@@ -145,7 +169,7 @@ class StandConfig:
     clip_to_envelope: bool = True
     gravity_m_s2: float = GRAVITY_M_S2
     gui: bool = False
-    solver_iterations: int = 10
+    solver_iterations: int = 30
 
     def __post_init__(self) -> None:
         if not 1 <= self.solver_iterations <= 1000:
@@ -180,7 +204,9 @@ class SimulatedStand:
         cid = self.client
         p.setTimeStep(self.dt_s, physicsClientId=cid)
         p.setPhysicsEngineParameter(
-            numSolverIterations=self.config.solver_iterations, physicsClientId=cid
+            numSolverIterations=self.config.solver_iterations,
+            useSplitImpulse=0,
+            physicsClientId=cid,
         )
         p.setGravity(0.0, 0.0, -self.config.gravity_m_s2, physicsClientId=cid)
         with tempfile.NamedTemporaryFile("w", suffix=".urdf", delete=False) as stream:
@@ -205,6 +231,11 @@ class SimulatedStand:
         self.thigh_link, self.shank_link = self.hip, self.knee
         self._actuated = [self.hip, self.knee]
         self._state_joints = [self.rail, self.hip, self.knee]
+        self._energy_links = sorted(self.joint_index.values())
+        self._energy_inertia = []
+        for link in self._energy_links:
+            info = p.getDynamicsInfo(self.body, link, physicsClientId=cid)
+            self._energy_inertia.append((float(info[0]), tuple(float(v) for v in info[2])))
         for index in self.joint_index.values():
             p.setJointMotorControl2(
                 self.body, index, p.VELOCITY_CONTROL, force=0.0, physicsClientId=cid
@@ -213,6 +244,7 @@ class SimulatedStand:
             p.changeDynamics(
                 self.body, link, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid
             )
+        p.changeDynamics(self.body, -1, maxJointVelocity=MAX_JOINT_SPEED, physicsClientId=cid)
         if self.geometry.with_rotors:
             for joint, rotor in (("hip", "hip_rotor"), ("knee", "knee_rotor")):
                 constraint = p.createConstraint(
@@ -371,6 +403,48 @@ class SimulatedStand:
             ty += pz * gx - px * gz
             tz += px * gy - py * gx
         return np.array([fx, fy, fz]), np.array([tx, ty, tz])
+
+    def mechanical_energy_j(self) -> float:
+        """Kinetic plus gravitational potential energy (J) of everything that moves.
+
+        Summed over the simulated links (carriage, thigh, shank and the rotor links) from
+        pybullet's own masses, inertias and link velocities: ``1/2 m v.v + 1/2 w.I w + m g z``
+        (COM velocity ``v``, angular velocity ``w`` in the link's inertial frame, potential
+        zero at the world origin, the standing foot centre's height). The energy balance
+        ``E(t) - E(0) = sum(tau qd dt)`` without contact or joint-limit losses is what the
+        stand's tests check.
+        """
+        p, cid = self._p, self.client
+        # computeForwardKinematics: the cached link poses are those before the last step's
+        # position update (one step stale); the velocities are current either way.
+        states = p.getLinkStates(
+            self.body,
+            self._energy_links,
+            computeLinkVelocity=1,
+            computeForwardKinematics=1,
+            physicsClientId=cid,
+        )
+        g = self.config.gravity_m_s2
+        energy = 0.0
+        for state, (mass, inertia) in zip(states, self._energy_inertia):
+            v, w = state[6], state[7]
+            rotation = p.getMatrixFromQuaternion(state[1])
+            local = [
+                rotation[0] * w[0] + rotation[3] * w[1] + rotation[6] * w[2],
+                rotation[1] * w[0] + rotation[4] * w[1] + rotation[7] * w[2],
+                rotation[2] * w[0] + rotation[5] * w[1] + rotation[8] * w[2],
+            ]
+            energy += 0.5 * mass * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+            energy += 0.5 * sum(i * c * c for i, c in zip(inertia, local))
+            energy += mass * g * state[0][2]
+        return energy
+
+    def vertical_momentum_kg_m_s(self) -> float:
+        """Vertical momentum (kg m/s) of everything that moves, from pybullet's link states."""
+        states = self._p.getLinkStates(
+            self.body, self._energy_links, computeLinkVelocity=1, physicsClientId=self.client
+        )
+        return sum(mass * state[6][2] for state, (mass, _) in zip(states, self._energy_inertia))
 
     def wrench(self) -> WrenchSample:
         """The ground reaction wrench in frame ``ground`` at the current time."""
