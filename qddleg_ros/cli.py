@@ -3,6 +3,10 @@
 ``qddleg <subcommand> [args...]`` imports the subcommand's module lazily (so ``qddleg design``
 never loads rclpy) and hands it the remaining arguments, e.g.
 ``qddleg optimiser --ros-args --params-file config/optimiser.yaml``.
+
+Every subcommand answers ``--help``: the tools through argparse, the nodes through
+:func:`node_help` (called by :func:`qddleg_ros.node_support.run_node` before rclpy starts),
+which lists the node's ROS parameters from the ``ParameterSpec`` lists it declares.
 """
 
 from __future__ import annotations
@@ -10,8 +14,9 @@ from __future__ import annotations
 import importlib
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
-from qddleg_ros.node_support import apply_local_ros_environment
+from qddleg_ros.node_support import ParameterSpec, apply_local_ros_environment
 
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "optimiser": (
@@ -46,12 +51,117 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+NODES: dict[str, str] = {
+    "optimiser": "optimiser",
+    "controller": "controller",
+    "sim-bridge": "sim_bridge",
+    "hardware-bridge": "hardware_bridge",
+    "force-logger": "force_logger",
+}
+"""Node subcommands and their ROS node names (also their ``ros2 run qddleg_ros`` names)."""
+
+
+def node_parameters(subcommand: str) -> list[tuple[str, list[ParameterSpec]]]:
+    """The ROS parameters a node subcommand declares, in titled groups (imports lazily)."""
+    if subcommand == "optimiser":
+        from qddleg_ros.optimiser_node import PARAMETER_SPECS
+
+        return [("", list(PARAMETER_SPECS))]
+    if subcommand == "controller":
+        from qddleg_ros.controller_node import PARAMETER_SPECS as CONTROLLER_SPECS
+
+        return [("", list(CONTROLLER_SPECS))]
+    if subcommand == "force-logger":
+        from qddleg_ros.force_logger_node import PARAMETERS
+
+        return [("", list(PARAMETERS))]
+    if subcommand in ("sim-bridge", "hardware-bridge"):
+        from qddleg_ros.backends import BACKEND_FACTORIES, BACKEND_PARAMETERS
+        from qddleg_ros.leg_bridge_node import common_parameters
+
+        default = "pybullet" if subcommand == "sim-bridge" else "hardware"
+        # as LegBridgeNode declares it before the others
+        backend = ParameterSpec("backend", default, "what the bridge talks to",
+                                choices=tuple(BACKEND_FACTORIES), read_only=True)
+        groups = [("", [backend, *common_parameters(default)])]
+        groups += [(f"with backend:={kind}", list(specs))
+                   for kind, specs in BACKEND_PARAMETERS.items()]
+        return groups
+    raise KeyError(subcommand)
+
+
+def _type_name(value: object) -> str:
+    if isinstance(value, list):
+        return (_type_name(value[0]) if value else "string") + "[]"
+    return {bool: "bool", int: "int", float: "float"}.get(type(value), "string")
+
+
+def _default_text(value: object) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return repr(value) if value == "" or " " in value else value
+    if isinstance(value, list):
+        return "[" + ", ".join(_default_text(v) for v in value) + "]"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _spec_line(spec: ParameterSpec, width: int) -> list[str]:
+    notes = []
+    if spec.minimum is not None or spec.maximum is not None:
+        low = "" if spec.minimum is None else f"{spec.minimum:g}"
+        high = "" if spec.maximum is None else f"{spec.maximum:g}"
+        notes.append(f"range [{low}, {high}]")
+    if spec.choices:
+        notes.append("one of " + ", ".join(spec.choices))
+    if spec.read_only:
+        notes.append("read-only")
+    head = f"  {spec.name:<{width}}  {_type_name(spec.default):<8} {_default_text(spec.default)}"
+    text = spec.description + (f" ({'; '.join(notes)})" if notes else "")
+    return [head, f"      {text}"]
+
+
+def node_help(program: str) -> str:
+    """``--help`` text of the node whose program name (argv[0]) is ``program``.
+
+    Accepts ``qddleg-<subcommand>`` (how the ``qddleg`` CLI starts a node), the ``ros2 run``
+    executable (``.../optimiser``) and the module file (``.../optimiser_node.py``).
+    """
+    stem = Path(program).name.removeprefix("qddleg-").removesuffix(".py").removesuffix("_node")
+    subcommand = stem.replace("_", "-")
+    if subcommand not in NODES:
+        return (f"usage: {Path(program).name} [--ros-args [-p NAME:=VALUE]... "
+                "[--params-file FILE]...]")
+    node = NODES[subcommand]
+    groups = node_parameters(subcommand)
+    width = max(len(spec.name) for _, specs in groups for spec in specs)
+    lines = [
+        f"usage: qddleg {subcommand} [--ros-args [-p NAME:=VALUE]... [--params-file FILE]...]",
+        f"       ros2 run qddleg_ros {node} [--ros-args ...]",
+        "",
+        f"{SUBCOMMANDS[subcommand][1]}; ROS node '{node}'.",
+        "",
+        "Set parameters at start-up after --ros-args:",
+        "  -p NAME:=VALUE        one parameter (repeatable)",
+        f"  --params-file FILE    YAML with top key '{node}' (or '/**') and ros__parameters;",
+        f"                        config/{node}.yaml is the package's. A relative FILE is",
+        "                        found in the current directory, else in the package's config/.",
+        "While it runs, through its set_parameters service (ros2 param set) unless read-only.",
+        "Invalid values are refused with the reason; the node keeps its last good values.",
+    ]
+    for title, specs in groups:
+        lines += ["", f"parameters{' ' + title if title else ''} (name, type, default):"]
+        for spec in specs:
+            lines += _spec_line(spec, width)
+    return "\n".join(lines)
+
+
 def usage() -> str:
     """The help text listing every subcommand."""
     width = max(len(name) for name in SUBCOMMANDS)
     lines = ["usage: qddleg <subcommand> [args...]", "", "subcommands:"]
     lines += [f"  {name:<{width}}  {text}" for name, (_, text) in SUBCOMMANDS.items()]
-    lines += ["", "Run 'qddleg <subcommand> --help' for a tool's options."]
+    lines += ["", "Run 'qddleg <subcommand> --help' for its options (a node: its ROS parameters)."]
     return "\n".join(lines)
 
 

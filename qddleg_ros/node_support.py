@@ -12,11 +12,13 @@ ExternalShutdownException, destroy the node, ``rclpy.try_shutdown()``).
 from __future__ import annotations
 
 import os
+import re
 import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 LOCAL_ROS_ENVIRONMENT = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
@@ -171,6 +173,80 @@ def parameter_values(node: Any, specs: Iterable[ParameterSpec]) -> dict[str, Any
     return {spec.name: node.get_parameter(spec.name).value for spec in specs}
 
 
+HELP_OPTIONS = ("-h", "--help")
+
+
+def help_requested(args: Sequence[str]) -> bool:
+    """Whether ``args`` (program name first) ask for help before any ``--ros-args``."""
+    for token in list(args)[1:]:
+        if token == "--ros-args":
+            return False
+        if token in HELP_OPTIONS:
+            return True
+    return False
+
+
+def resolve_params_file(name: str | os.PathLike[str]) -> Path:
+    """The parameter file ``name`` stands for: a path, else a file of the package's config/.
+
+    A relative ``name`` is looked up in the current directory first, then in the package's
+    ``config/`` folder (:func:`qddleg_core.leg.config_path`), where ``config/optimiser.yaml``
+    and ``optimiser.yaml`` both name the package's ``config/optimiser.yaml``.
+
+    Returns:
+        The absolute path of the file.
+
+    Raises:
+        FileNotFoundError: with every place looked in.
+    """
+    from qddleg_core.leg import config_path
+
+    path = Path(name).expanduser()
+    candidates = [path.absolute()]
+    if not path.is_absolute():
+        candidates.append(config_path(str(path)))
+        if len(path.parts) > 1 and path.parts[0] == "config":
+            candidates.append(config_path(str(Path(*path.parts[1:]))))
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate.absolute()
+    looked = ", ".join(str(c) for c in dict.fromkeys(candidates))
+    raise FileNotFoundError(f"parameter file {str(name)!r} not found (looked for {looked})")
+
+
+def resolve_ros_arguments(args: Sequence[str]) -> list[str]:
+    """``args`` with every ``--params-file FILE`` of a ``--ros-args`` section made absolute.
+
+    rcl opens a relative ``FILE`` against the current directory only (and fails with an
+    RCLError traceback); :func:`resolve_params_file` also finds the package's config files.
+
+    Raises:
+        FileNotFoundError: a parameter file that is nowhere (the message names it).
+        ValueError: ``--params-file`` without a file.
+    """
+    out: list[str] = []
+    in_ros_args = False
+    tokens = iter(args)
+    for token in tokens:
+        out.append(token)
+        if token == "--ros-args":
+            in_ros_args = True
+        elif token == "--":
+            in_ros_args = False
+        elif in_ros_args and token == "--params-file":
+            value = next(tokens, None)
+            if value is None or value == "--":
+                raise ValueError("--params-file needs a file")
+            out.append(str(resolve_params_file(value)))
+    return out
+
+
+def _rcl_message(error: BaseException) -> str:
+    """rcl's error text without its C source locations."""
+    text = re.sub(r", at /\S+:\d+", "", str(error))
+    return text.removeprefix("failed to initialize rcl: ")
+
+
 def run_node(
     node_factory: Callable[[], Any],
     args: Sequence[str] | None = None,
@@ -178,6 +254,11 @@ def run_node(
     spin_timeout_s: float | None = None,
 ) -> int:
     """Init rclpy, build the node, spin until shutdown, clean up (Jazzy demo pattern).
+
+    ``-h``/``--help`` (before ``--ros-args``) prints the node's usage and ROS parameters
+    (:func:`qddleg_ros.cli.node_help`) without starting rclpy. Relative ``--params-file``
+    paths are resolved by :func:`resolve_ros_arguments`; a missing file or arguments rcl
+    refuses end in one line on stderr and exit code 2.
 
     Args:
         node_factory: Builds the node (called after ``rclpy.init``).
@@ -188,14 +269,30 @@ def run_node(
             ``spin()`` (needed by EventsExecutor, whose ``spin()`` busy-waits).
 
     Returns:
-        Process exit code (0 on a clean shutdown, 1 if the node could not start).
+        Process exit code (0 on a clean shutdown or after help, 1 if the node could not start,
+        2 for bad command-line arguments).
     """
+    argv = list(args) if args is not None else list(sys.argv)
+    if help_requested(argv):
+        from qddleg_ros.cli import node_help
+
+        print(node_help(argv[0] if argv else ""))
+        return 0
+    try:
+        argv = resolve_ros_arguments(argv)
+    except (FileNotFoundError, ValueError) as error:
+        print(f"[qddleg] cannot start: {error}", file=sys.stderr)
+        return 2
     apply_local_ros_environment()
     import rclpy
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    rclpy.init(args=list(args) if args is not None else sys.argv)
+    try:
+        rclpy.init(args=argv)
+    except Exception as error:  # noqa: BLE001 - rclpy's RCLError: arguments rcl cannot parse
+        print(f"[qddleg] cannot start: {_rcl_message(error)}", file=sys.stderr)
+        return 2
     node = None
     code = 0
     try:
