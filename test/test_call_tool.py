@@ -43,3 +43,11 @@ def test_call_reports_unreachable_services_and_bad_arguments() -> None:
     assert _call("stop", "--timeout", "0.5").returncode == 2
     missing_value = _call("enable")
     assert missing_value.returncode == 2 and "true or false" in missing_value.stderr
+
+
+@pytest.mark.parametrize("value", ["-5", "nan", "inf", "0"])
+def test_timeout_must_be_a_finite_number_of_seconds_above_zero(value) -> None:
+    result = _call("stop", "--timeout", value, timeout_s=30.0)
+    assert result.returncode == 2
+    assert "usage:" in result.stderr and "argument --timeout" in result.stderr
+    assert "must be a finite number of seconds > 0" in result.stderr

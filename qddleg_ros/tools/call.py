@@ -10,6 +10,7 @@ replied failure, 2 when it could not be reached or the arguments are wrong.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 
@@ -39,6 +40,17 @@ def resolve(service: str) -> tuple[str, str]:
     raise ValueError(f"unknown service {service!r}; known: {known}")
 
 
+def positive_seconds(text: str) -> float:
+    """An argparse type: a finite number of seconds > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not math.isfinite(value) or value <= 0.0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number of seconds > 0")
+    return value
+
+
 def build_parser(prog: str) -> argparse.ArgumentParser:
     """The command-line options."""
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n")[0])
@@ -49,7 +61,8 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
         "value", nargs="?", choices=("true", "false"), help="for enable: true or false"
     )
     parser.add_argument(
-        "--timeout", type=float, default=30.0, help="seconds to wait for the service and its reply"
+        "--timeout", type=positive_seconds, default=30.0,
+        help="seconds (> 0) to wait for the service and its reply (default %(default)s)",
     )
     return parser
 
