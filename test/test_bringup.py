@@ -130,3 +130,17 @@ def test_partial_set_stops_on_sigterm(tmp_path):
     )
     assert "[optimiser" not in text and "[controller" in text
     assert _alive(pids) == []
+
+
+def test_params_files_are_found_from_another_directory(tmp_path, monkeypatch):
+    """--params NODE=FILE: the current directory first, then the package's config/."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "mine.yaml").write_text("controller:\n  ros__parameters: {}\n")
+    specs = {s.name: s for s in node_set("sim", params_files={
+        "optimiser": "config/optimiser.yaml", "controller": "mine.yaml"})}
+    assert specs["optimiser"].params_file == REPO / "config" / "optimiser.yaml"
+    assert specs["controller"].params_file == tmp_path / "mine.yaml"
+    argv = specs["controller"].argv()
+    assert argv[argv.index("--params-file") + 1] == str(tmp_path / "mine.yaml")  # absolute
+    with pytest.raises(ValueError, match=r"optimiser: parameter file 'nope.yaml' not found"):
+        node_set("sim", params_files={"optimiser": "nope.yaml"})

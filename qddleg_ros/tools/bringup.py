@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from qddleg_core.leg import config_path
-from qddleg_ros.node_support import apply_local_ros_environment
+from qddleg_ros.node_support import apply_local_ros_environment, resolve_params_file
 
 NODE_CONFIG = {
     "optimiser": "optimiser.yaml",
@@ -83,7 +83,8 @@ def node_set(
     """The :class:`NodeSpec` list of a set with the overrides the options imply.
 
     ``params_files`` replaces a node's parameter file (``{"hardware-bridge":
-    "hardware_bridge_sim.yaml"}``: a path, or a name in config/).
+    "hardware_bridge_sim.yaml"}``: a path, or a name in config/; a relative path is found in
+    the current directory, else in the package's config/, and handed on as an absolute path).
     """
     if kind not in SETS:
         raise ValueError(f"unknown set {kind!r}; known: {sorted(SETS)}")
@@ -97,9 +98,10 @@ def node_set(
         if subcommand in skip:
             continue
         chosen = (params_files or {}).get(subcommand, NODE_CONFIG[subcommand])
-        path = Path(chosen) if Path(chosen).exists() else config_path(chosen)
-        if not path.exists():
-            raise ValueError(f"parameter file {chosen!r} for {subcommand} not found")
+        try:
+            path = resolve_params_file(chosen)
+        except FileNotFoundError as error:
+            raise ValueError(f"{subcommand}: {error}") from None
         overrides: dict[str, Any] = {}
         if subcommand.endswith("bridge"):
             overrides["command_mode"] = command_mode
@@ -122,7 +124,7 @@ def node_set(
         if lockstep and subcommand in ("controller", "force-logger"):
             overrides["use_sim_time"] = True
         overrides.update((extra or {}).get(subcommand, {}))
-        specs.append(NodeSpec(subcommand, subcommand, path if path.exists() else None, overrides))
+        specs.append(NodeSpec(subcommand, subcommand, path, overrides))
     return specs
 
 
