@@ -67,9 +67,14 @@ CONTRACT_TYPES: dict[str, tuple[type, QoSProfile]] = {
 }
 """Types and publisher QoS the contract fixes (used before any publisher is seen)."""
 
+DEFAULT_OUTPUT_DIR = "bags"
+"""Where recordings go when ``output_dir`` is left at its default or set empty (relative to the
+working directory, like ``ros2 bag record``'s default output)."""
+
 PARAMETERS = [
     ParameterSpec("topics", list(DEFAULT_TOPICS), "topics to record", read_only=True),
-    ParameterSpec("output_dir", "bags", "folder the recording folders are created in"),
+    ParameterSpec("output_dir", DEFAULT_OUTPUT_DIR,
+                  f"folder the recording folders are created in ('' = {DEFAULT_OUTPUT_DIR})"),
     ParameterSpec("storage", "mcap", "bag storage plugin", choices=("mcap", "sqlite3")),
     ParameterSpec(
         "split_size_mb",
@@ -255,8 +260,16 @@ class ForceLoggerNode(Node):
         self.tracker.config = _contact_config(self.values)
 
     def _recorder_factory(self) -> BagRecorder:
+        output_dir = str(self.values["output_dir"])
+        if not output_dir.strip():  # '' would be the working directory itself: say where
+            output_dir = DEFAULT_OUTPUT_DIR
+            self.get_logger().warning(  # once for the start-up's two calls
+                f"output_dir is empty: recordings go to {Path(output_dir).absolute()} "
+                "(the default)",
+                throttle_duration_sec=1.0,
+            )
         self.recorder = BagRecorder(
-            Path(str(self.values["output_dir"])).expanduser(),
+            Path(output_dir).expanduser(),
             storage=str(self.values["storage"]),
             split_size_bytes=int(float(self.values["split_size_mb"]) * 1e6),
             split_duration_s=float(self.values["split_duration_s"]),

@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import spin_until, wait_for
+from conftest import ros_env, spin_until, wait_for
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from mcap.reader import make_reader
@@ -273,3 +273,30 @@ def test_live_jump_metrics_are_published_against_the_plan(start_node, ros_node, 
     assert values["plan_h_max_m"] == pytest.approx(plan.h_max_m, rel=1e-5)
     assert values["error_peak_force_n"] == pytest.approx(values["peak_force_n"]
                                                          - plan.peak_force_n, rel=1e-4)
+
+
+def test_empty_output_dir_records_into_the_default_folder_and_says_where(tmp_path):
+    """output_dir '' means the default ./bags (logged with its absolute path), not the cwd."""
+    import subprocess
+    import sys
+
+    params = 'force_logger:\n  ros__parameters:\n    output_dir: ""\n'
+    (tmp_path / "params.yaml").write_text(params)
+    log = tmp_path / "logger.log"
+    with open(log, "wb") as handle:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "qddleg_ros.cli", "force-logger", "--ros-args",
+             "--params-file", "params.yaml"],
+            cwd=tmp_path, stdout=handle, stderr=subprocess.STDOUT, env=ros_env(),
+        )
+        try:
+            assert wait_for(lambda: "recording to" in log.read_text(), 30.0), log.read_text()
+        finally:
+            process.send_signal(signal.SIGINT)
+            process.wait(30)
+    output = log.read_text()
+    assert process.returncode == 0, output
+    assert f"output_dir is empty: recordings go to {tmp_path / 'bags'}" in output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bags", "logger.log", "params.yaml"]
+    (bag,) = (tmp_path / "bags").iterdir()
+    assert bag.name.startswith("qddleg_") and (bag / "metadata.yaml").exists()
