@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import shutil
+import sqlite3
 import time
 from pathlib import Path
 
@@ -13,6 +14,8 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from mcap.reader import make_reader
+from mcap.records import Channel, Chunk, Message
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
@@ -342,3 +345,265 @@ def test_crash_snapshot_of_a_split_recording_recovers_finished_and_partial_files
     info = yaml.safe_load((snapshot / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert info["message_count"] == len(sent)
     assert len(info["relative_file_paths"]) == len(list(snapshot.glob("*.mcap")))
+
+
+# --- damaged files of finished bags (issue 12, item 6) ---------------------------------------
+
+FLUSH_S = 0.005
+
+
+def close_chunk(recorder: BagRecorder) -> None:
+    """Let the writer thread drain the queue and close the pending chunk (as it does every
+    flush period): every batch of messages written between two calls is its own chunk."""
+    deadline = time.monotonic() + 10
+    while recorder.queue_fill() and time.monotonic() < deadline:
+        time.sleep(0.001)
+    time.sleep(3 * FLUSH_S)
+
+
+def record_chunked(folder: Path, storage: str = "mcap", batches: int = 200,
+                   split_size_bytes: int = 0):
+    """A finished bag whose files hold many small chunks (a force-logger bag of a long run)."""
+    recorder = BagRecorder(folder, storage=storage, split_size_bytes=split_size_bytes,
+                           flush_period_s=FLUSH_S)
+    for topic, msgtype in TOPICS.items():
+        recorder.add_topic(TopicSpec(topic, msgtype))
+    path = recorder.start()
+    sent = []
+    for k in range(batches * 3):
+        for j, (topic, msgtype) in enumerate(TOPICS.items()):
+            data = serialize(sample(topic, k), msgtype)
+            stamp = 1_700_000_000_000_000_000 + k * 1_000_000 + j
+            assert recorder.write(topic, stamp, data)
+            sent.append((topic, stamp, data))
+        if k % 3 == 2:
+            close_chunk(recorder)
+    recorder.stop()
+    return path, sent
+
+
+def metadata_of(path: Path) -> dict:
+    return yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+
+
+def complete_chunk_messages(original: Path, cut: int):
+    """(topic, log time, data) of the messages in the chunks of ``original`` that end before
+    byte ``cut``, in file order, by the independent mcap reader (chunk index and records)."""
+    with open(original, "rb") as handle:
+        ends = sorted(c.chunk_start_offset + c.chunk_length
+                      for c in make_reader(handle).get_summary().chunk_indexes)
+    topics, kept, index = {}, [], 0
+    with open(original, "rb") as handle:
+        for record in StreamReader(handle, emit_chunks=True).records:
+            if not isinstance(record, Chunk):
+                continue
+            complete, index = ends[index] <= cut, index + 1
+            for inner in breakup_chunk(record):
+                if isinstance(inner, Channel):
+                    topics[inner.id] = inner.topic
+                elif isinstance(inner, Message) and complete:
+                    kept.append((topics[inner.channel_id], inner.log_time, bytes(inner.data)))
+    assert index == len(ends)
+    return kept
+
+
+def read_mcap_file(path: Path):
+    """Messages and summary statistics of one file, by the independent mcap reader."""
+    with open(path, "rb") as handle:
+        reader = make_reader(handle, decoder_factories=[DecoderFactory()])
+        messages = [(channel.topic, message.log_time, bytes(message.data))
+                    for _, channel, message, _ in reader.iter_decoded_messages(
+                        log_time_order=False)]
+        summary = reader.get_summary()
+    stats = summary.statistics
+    channels = {cid: c.topic for cid, c in summary.channels.items()}
+    counts = {channels[cid]: n for cid, n in stats.channel_message_counts.items()}
+    return messages, stats, counts
+
+
+def assert_metadata_matches_files(bag: Path) -> dict:
+    """metadata.yaml against every file as the independent reader sees it."""
+    info = metadata_of(bag)
+    total = 0
+    topic_counts: dict[str, int] = {}
+    for name, entry in zip(info["relative_file_paths"], info["files"], strict=True):
+        messages, stats, counts = read_mcap_file(bag / name)
+        assert entry["path"] == name
+        assert entry["message_count"] == len(messages) == stats.message_count
+        if messages:
+            assert entry["starting_time"]["nanoseconds_since_epoch"] == stats.message_start_time
+            assert entry["duration"]["nanoseconds"] == (stats.message_end_time
+                                                        - stats.message_start_time)
+        total += len(messages)
+        for topic, n in counts.items():
+            topic_counts[topic] = topic_counts.get(topic, 0) + n
+    assert info["message_count"] == total
+    listed = {e["topic_metadata"]["name"]: e["message_count"]
+              for e in info["topics_with_message_count"]}
+    assert {t: n for t, n in listed.items() if n} == topic_counts
+    return info
+
+
+@pytest.fixture(scope="module")
+def chunked_bag(tmp_path_factory):
+    path, sent = record_chunked(tmp_path_factory.mktemp("chunked"))
+    (original,) = path.glob("*.mcap")
+    with open(original, "rb") as handle:
+        assert len(make_reader(handle).get_summary().chunk_indexes) >= 150
+    assert complete_chunk_messages(original, original.stat().st_size) == sent
+    return path, sent
+
+
+@pytest.mark.parametrize("fraction", [0.01, 0.5, 0.9])
+def test_cut_file_of_a_finished_bag_is_recovered_from_every_complete_chunk(
+        chunked_bag, tmp_path, fraction):
+    """metadata.yaml lists the cut file: it is salvaged anyway and the metadata follows."""
+    original_bag, sent = chunked_bag
+    bag = tmp_path / original_bag.name
+    shutil.copytree(original_bag, bag)
+    (cut_file,) = bag.glob("*.mcap")
+    cut = int(cut_file.stat().st_size * fraction)
+    with open(cut_file, "r+b") as handle:
+        handle.truncate(cut)
+    expected = complete_chunk_messages(original_bag / cut_file.name, cut)
+    assert 0 < len(expected) < len(sent) and expected == sent[:len(expected)]
+    assert needs_recovery(bag)
+    result = recover_bag(bag)
+    assert result.recovered_files == (cut_file.name,) and result.truncated
+    assert result.messages_recovered == result.message_count == len(expected)
+    assert [(t, s, d) for t, s, d, _ in read_anyreader(bag)] == expected  # rosbags
+    messages, _, _ = read_mcap_file(cut_file)
+    assert messages == expected  # the independent reader
+    info = assert_metadata_matches_files(bag)
+    hashes = {e["topic_metadata"]["name"]: e["topic_metadata"]["type_description_hash"]
+              for e in metadata_of(original_bag)["topics_with_message_count"]}
+    assert {e["topic_metadata"]["name"]: e["topic_metadata"]["type_description_hash"]
+            for e in info["topics_with_message_count"]} == hashes
+    assert not needs_recovery(bag)
+
+
+def test_split_recording_with_cut_unlisted_and_missing_files(tmp_path):
+    path, sent = record_chunked(tmp_path / "bags", batches=120, split_size_bytes=40_000)
+    files = sorted(path.glob("*.mcap"), key=lambda p: int(p.stem.rsplit("_", 1)[1]))
+    assert len(files) >= 4
+    originals = tmp_path / "originals"
+    shutil.copytree(path, originals)
+    cuts = {files[1].name: 0.5, files[-1].name: 0.9}
+    expected = []
+    for file in files:
+        cut = int(file.stat().st_size * cuts.get(file.name, 1.0))
+        if file.name in cuts:
+            with open(file, "r+b") as handle:
+                handle.truncate(cut)
+        expected += complete_chunk_messages(originals / file.name, cut)
+    info = metadata_of(path)
+    # metadata that no longer matches: one file unlisted, one listed that is gone
+    info["relative_file_paths"] = [f.name for f in files if f != files[2]] + ["gone_9.mcap"]
+    info["message_count"] = len(sent)
+    (path / "metadata.yaml").write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}))
+    result = recover_bag(path)
+    assert set(result.recovered_files) == set(cuts)
+    assert result.dropped_files == ("gone_9.mcap",)
+    assert result.files == tuple(f.name for f in files)
+    assert result.message_count == len(expected) < len(sent)
+    assert [(t, s, d) for t, s, d, _ in read_anyreader(path)] == expected
+    info = assert_metadata_matches_files(path)
+    assert info["relative_file_paths"] == [f.name for f in files]
+    for file in files:
+        if file.name not in cuts:  # intact files are kept byte for byte
+            assert file.read_bytes() == (originals / file.name).read_bytes()
+
+
+def test_a_single_mcap_file_is_recovered_alone_or_with_its_bag(chunked_bag, tmp_path):
+    original_bag, sent = chunked_bag
+    (original,) = original_bag.glob("*.mcap")
+    cut = original.stat().st_size // 2
+    expected = complete_chunk_messages(original, cut)
+    # a file of a bag: the bag is recovered (its metadata.yaml follows)
+    bag = tmp_path / "bag" / original_bag.name
+    shutil.copytree(original_bag, bag)
+    with open(bag / original.name, "r+b") as handle:
+        handle.truncate(cut)
+    result = recover_bag(bag / original.name)
+    assert result.bag_dir == bag and result.message_count == len(expected)
+    assert_metadata_matches_files(bag)
+    # a file on its own: repaired in place, no metadata.yaml written next to it
+    alone = tmp_path / "downloads" / "jump.mcap"
+    alone.parent.mkdir()
+    alone.write_bytes(original.read_bytes()[:cut])
+    result = recover_bag(alone)
+    assert result.recovered_files == ("jump.mcap",) and result.message_count == len(expected)
+    assert read_mcap_file(alone)[0] == expected
+    assert sorted(p.name for p in alone.parent.iterdir()) == ["jump.mcap"]
+    assert [(t, s, d) for t, s, d, _ in read_anyreader(alone)] == expected
+    assert recover_bag(alone).recovered_files == ()  # now whole: left alone
+
+
+def sqlite_rows(path: Path):
+    """(topic, timestamp, data) in id order, read with the sqlite3 module (not rosbags)."""
+    connection = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    try:
+        return [(t, s, bytes(d)) for t, s, d in connection.execute(
+            "SELECT topics.name, timestamp, data FROM messages "
+            "JOIN topics ON topics.id = messages.topic_id ORDER BY messages.id")]
+    finally:
+        connection.close()
+
+
+def sqlite_rows_on_pages(path: Path, pages: int):
+    """The rows of ``path`` whose leaf page and overflow pages are among its first ``pages``,
+    from sqlite's own page map (the dbstat table) of the uncut file."""
+    rows = sqlite_rows(path)
+    connection = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    try:
+        tree = connection.execute("SELECT path, pageno, pagetype, ncell FROM dbstat "
+                                  "WHERE name = 'messages' ORDER BY path").fetchall()
+    finally:
+        connection.close()
+    lost_cells = {tree_path[:-7] for tree_path, page, kind, _ in tree
+                  if kind == "overflow" and page > pages}  # '<leaf path><cell>' prefixes
+    kept, first = [], 0
+    for tree_path, page, kind, cells in tree:
+        if kind != "leaf":
+            continue
+        for cell in range(cells):
+            if page <= pages and f"{tree_path}{cell:03x}" not in lost_cells:
+                kept.append(rows[first + cell])
+        first += cells
+    assert first == len(rows)
+    return kept
+
+
+@pytest.mark.parametrize("fraction", [0.01, 0.5, 0.9])
+def test_cut_sqlite3_file_keeps_every_row_whose_pages_survived(tmp_path, fraction):
+    """sqlite3: every row on an intact leaf page, whatever is left of the b-tree above it."""
+    recorder = BagRecorder(tmp_path / "bags", storage="sqlite3")
+    for topic, msgtype in TOPICS.items():
+        recorder.add_topic(TopicSpec(topic, msgtype))
+    path = recorder.start()
+    big = serialize(String(data="x" * 12_000), "std_msgs/msg/String")  # overflow pages
+    recorder.write("/qddleg/controller_state", 1_600_000_000_000_000_000, big)
+    for k in range(3000):
+        for j, (topic, msgtype) in enumerate(TOPICS.items()):
+            stamp = 1_700_000_000_000_000_000 + k * 1_000_000 + j
+            recorder.write(topic, stamp, serialize(sample(topic, k), msgtype))
+    recorder.stop()
+    (db,) = path.glob("*.db3")
+    original = tmp_path / "original.db3"
+    shutil.copyfile(db, original)
+    page_size = 4096
+    assert sqlite3.connect(original).execute("PRAGMA page_size").fetchone() == (page_size,)
+    cut = int(db.stat().st_size * fraction)
+    with open(db, "r+b") as handle:
+        handle.truncate(cut)
+    expected = sqlite_rows_on_pages(original, cut // page_size)
+    assert len(expected) < 18_001 and (len(expected) > 0 or fraction < 0.05)
+    assert needs_recovery(path)
+    result = recover_bag(path)
+    assert result.recovered_files == (db.name,) and result.truncated
+    assert sqlite_rows(db) == expected
+    assert result.message_count == len(expected) == metadata_of(path)["message_count"]
+    assert [(t, s, d) for t, s, d, _ in read_anyreader(path)] == expected
+    topics = {e["topic_metadata"]["name"] for e in metadata_of(path)["topics_with_message_count"]}
+    assert topics == set(TOPICS)  # the topic table (first pages) survived even the 1 % cut
+    assert not needs_recovery(path)

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
+from conftest import REPO, ros_env
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 from test_jump_metrics import PEAK_N, profile
-from test_recording import serialize
+from test_recording import FLUSH_S, close_chunk, complete_chunk_messages, serialize
 
 from qddleg_core import GRAVITY_M_S2
 from qddleg_core.plan import JumpPlan
@@ -36,9 +39,12 @@ def make_plan() -> JumpPlan:
     )
 
 
-def write_bag(tmp_path, storage="mcap"):
+def write_bag(tmp_path, storage="mcap", chunk_every=0):
+    """The synthetic jump as a finished bag; ``chunk_every`` > 0: a chunk per that many samples
+    (as the force logger closes one every flush period)."""
     t, force, z, zdot, exp = profile()
-    recorder = BagRecorder(tmp_path / "bags", storage=storage)
+    recorder = BagRecorder(tmp_path / "bags", storage=storage,
+                           flush_period_s=FLUSH_S if chunk_every else 1.0)
     for topic, msgtype in (("/qddleg/wrench", "geometry_msgs/msg/WrenchStamped"),
                            ("/joint_states", "sensor_msgs/msg/JointState"),
                            ("/qddleg/joint_command", "sensor_msgs/msg/JointState"),
@@ -64,6 +70,8 @@ def write_bag(tmp_path, storage="mcap"):
         recorder.write("/joint_states", ns, serialize(state, "sensor_msgs/msg/JointState"))
         recorder.write("/qddleg/joint_command", ns,
                        serialize(command, "sensor_msgs/msg/JointState"))
+        if chunk_every and k % chunk_every == chunk_every - 1:
+            close_chunk(recorder)
     recorder.stop()
     return bag, plan, exp, len(t)
 
@@ -107,3 +115,30 @@ def test_report_errors_are_clear(tmp_path, capsys):
     empty.mkdir()
     assert report.main(["qddleg-report", str(empty), "--out", str(tmp_path / "o")]) == 1
     assert "no .mcap or .db3" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argument", ["folder", "file"])
+def test_report_recover_salvages_a_cut_file_the_metadata_still_lists(tmp_path, argument):
+    """A finished bag whose file was cut to 90 %: `qddleg report BAG --recover` (or the .mcap
+    itself) keeps every complete chunk, rewrites metadata.yaml, and reports the jump."""
+    bag, _, exp, _ = write_bag(tmp_path, chunk_every=20)
+    (file,) = bag.glob("*.mcap")
+    original = tmp_path / "original.mcap"
+    original.write_bytes(file.read_bytes())
+    cut = int(file.stat().st_size * 0.9)
+    with open(file, "r+b") as handle:
+        handle.truncate(cut)
+    kept = complete_chunk_messages(original, cut)
+    out = tmp_path / "report"
+    result = subprocess.run(
+        [sys.executable, "-m", "qddleg_ros.cli", "report",
+         str(bag if argument == "folder" else file), "--recover", "--out", str(out)],
+        capture_output=True, text=True, env=ros_env(), cwd=REPO, timeout=120,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert f"recovered {len(kept)} messages from {file.name}" in result.stdout
+    assert f"metadata.yaml: {len(kept)} messages in 1 file(s)" in result.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert sum(summary["message_counts"].values()) == len(kept)
+    (jump,) = summary["jumps"]  # the jump (t < 0.7 s of 1 s) is in the complete chunks
+    assert jump["takeoff_s"] - 100.0 == pytest.approx(exp["takeoff_s"], abs=5e-5)

@@ -2,7 +2,8 @@
 
 * :class:`BagRecorder` -- records raw CDR messages into MCAP (default) or sqlite3 bags with
   rosbag2 version 9 metadata and embedded message definitions.
-* :func:`recover_bag` -- makes a recording killed mid-write readable again.
+* :func:`recover_bag` -- makes a recording killed mid-write, or a bag with a cut file, readable
+  again.
 * :func:`message_definition` -- the definition text and RIHS01 hash stored per topic.
 """
 
@@ -25,6 +26,7 @@ from qddleg_core.recording.recover import (
     recover_bag,
     salvage_mcap,
     salvage_sqlite3,
+    storage_file_complete,
 )
 from qddleg_core.recording.types import MessageDefinition, message_definition, typestore_for
 
@@ -48,6 +50,7 @@ __all__ = [
     "recover_bag",
     "salvage_mcap",
     "salvage_sqlite3",
+    "storage_file_complete",
     "typestore_for",
     "write_metadata",
 ]

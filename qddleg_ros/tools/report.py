@@ -6,8 +6,9 @@ rosbags' ``AnyReader`` and the message definitions stored in it; uses ``/qddleg/
 knee), ``/qddleg/joint_command`` and ``/qddleg/jump_plan`` (trajectory_msgs/JointTrajectory),
 whichever are present. Jump metrics come from :func:`qddleg_core.jump_metrics.analyse`.
 
-A recording interrupted by kill -9 is recovered first (``--recover`` forces it; it also runs
-automatically when the folder has an unfinished file or no ``metadata.yaml``).
+A recording interrupted by kill -9, or a bag whose files were cut, is recovered first
+(:func:`qddleg_core.recording.recover_bag`; ``--recover`` forces it; it also runs automatically
+when the folder has an unfinished, missing, unlisted or cut file, or no ``metadata.yaml``).
 
 Outputs in ``--out``: ``ground_force.png``, ``joints.png``, ``carriage_height.png``,
 ``plan_vs_measured.png``, ``summary.json``.
@@ -28,7 +29,7 @@ import numpy as np
 
 from qddleg_core.jump_metrics import ContactConfig, JumpMetrics, analyse, phases
 from qddleg_core.plan import JumpPlan
-from qddleg_core.recording import RecordingError, needs_recovery, recover_bag
+from qddleg_core.recording import RecordingError, RecoveryResult, needs_recovery, recover_bag
 
 WRENCH = "/qddleg/wrench"
 JOINT_STATES = "/joint_states"
@@ -332,6 +333,21 @@ def report(bag: Path, out: Path, config: ContactConfig | None = None) -> dict[st
     return summary
 
 
+def recovery_summary(result: RecoveryResult) -> str:
+    """One line on what :func:`recover_bag` did."""
+    if result.recovered_files:
+        text = (f"recovered {result.messages_recovered} messages from "
+                f"{', '.join(result.recovered_files)}")
+        if result.truncated:
+            text += " (data after the last complete chunk or page was lost)"
+    else:
+        text = "no damaged file"
+    if result.dropped_files:
+        text += f"; listed but missing, dropped: {', '.join(result.dropped_files)}"
+    where = "metadata.yaml" if result.bag_dir.is_dir() else result.bag_dir.name
+    return f"{text}; {where}: {result.message_count} messages in {len(result.files)} file(s)"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``qddleg report BAG [--out DIR] [--recover]``; argv[0] is the program name."""
     argv = list(sys.argv if argv is None else argv)
@@ -340,7 +356,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("bag", type=Path, help="rosbag2 folder (or a single .mcap/.db3 file)")
     parser.add_argument("--out", type=Path, help="folder for the figures and summary.json")
     parser.add_argument("--recover", action="store_true",
-                        help="salvage an interrupted recording (kill -9) before reporting")
+                        help="salvage an interrupted recording (kill -9) or a bag with cut "
+                        "files before reporting (every complete chunk of every file; "
+                        "metadata.yaml rewritten to match)")
     parser.add_argument("--no-auto-recover", action="store_true",
                         help="do not recover automatically when the bag looks unfinished")
     parser.add_argument("--contact-on", type=float, default=ContactConfig.contact_on_n)
@@ -350,16 +368,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.bag.exists():
         print(f"qddleg report: {args.bag} does not exist", file=sys.stderr)
         return 2
-    if args.bag.is_dir() and (args.recover or (needs_recovery(args.bag)
-                                               and not args.no_auto_recover)):
+    if args.recover or (needs_recovery(args.bag) and not args.no_auto_recover):
         try:
             result = recover_bag(args.bag)
         except RecordingError as error:
             print(f"qddleg report: cannot recover {args.bag}: {error}", file=sys.stderr)
             return 1
-        print(f"recovered {result.messages_recovered} messages into "
-              f"{', '.join(result.recovered_files) or 'metadata.yaml'}"
-              + (" (data after the last complete chunk was lost)" if result.truncated else ""))
+        print(recovery_summary(result))
     if args.out is None:
         if not args.recover:
             parser.error("--out is required unless --recover is given alone")
@@ -368,7 +383,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = ContactConfig(args.contact_on, args.contact_off, args.push_on)
         summary = report(args.bag, args.out, config)
     except Exception as error:  # noqa: BLE001 - a CLI reports, it does not trace back
-        print(f"qddleg report: {type(error).__name__}: {error}", file=sys.stderr)
+        hint = (f" ({args.bag} looks unfinished or damaged: try --recover)"
+                if needs_recovery(args.bag) else "")
+        print(f"qddleg report: {type(error).__name__}: {error}{hint}", file=sys.stderr)
         return 1
     print(f"{len(summary['jumps'])} jump(s); figures and summary.json in {args.out}")
     for jump in summary["jumps"]:
