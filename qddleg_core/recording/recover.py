@@ -277,8 +277,7 @@ def _prepare_sqlite3_copy(path: Path) -> tuple[int, int, int] | None:
         header = handle.read(100)
         if len(header) < 100 or not header.startswith(SQLITE_MAGIC):
             return None
-        (page_size,) = struct.unpack(">H", header[16:18])
-        page_size = 65536 if page_size == 1 else page_size
+        page_size = _sqlite3_page_size(header)
         usable = page_size - header[20]
         pages = path.stat().st_size // page_size
         if pages == 0:
@@ -294,6 +293,12 @@ def _prepare_sqlite3_copy(path: Path) -> tuple[int, int, int] | None:
             handle.seek(pages * page_size)
             handle.write(bytes(page_size * (max(roots) - pages)))
     return page_size, usable, pages
+
+
+def _sqlite3_page_size(header: bytes) -> int:
+    """The page size in a sqlite3 file header (stored as 1 for 65536)."""
+    (page_size,) = struct.unpack(">H", header[16:18])
+    return 65536 if page_size == 1 else int(page_size)
 
 
 def _varint(buffer: bytes, position: int) -> tuple[int, int]:
@@ -462,8 +467,7 @@ def storage_file_complete(path: Path) -> bool:
         return False
     if any(path.with_name(path.name + side).exists() for side in ("-journal", "-wal")):
         return False
-    (page_size,) = struct.unpack(">H", head[16:18])
-    page_size = 65536 if page_size == 1 else page_size
+    page_size = _sqlite3_page_size(head)
     (pages,) = struct.unpack(">I", head[28:32])
     return size % page_size == 0 and size >= pages * page_size
 
