@@ -30,21 +30,29 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from qddleg_core.backend import ActuatorSetpoint  # noqa: E402
+from qddleg_core.bridge_logic import SetpointScheduler  # noqa: E402
 from qddleg_core.leg import load_leg_description  # noqa: E402
 from qddleg_core.simulation.pybullet_backend import PybulletBackend  # noqa: E402
 from qddleg_core.simulation.stand import SimulatedStand, StandConfig  # noqa: E402
+from qddleg_core.trajectory import SetpointTrajectory  # noqa: E402
 
 RATE_HZ = 4000.0
 SIM_SECONDS = 1.0
 
 
-def _standing(stand: SimulatedStand) -> None:
+def _standing(stand: SimulatedStand) -> SetpointScheduler:
+    """Reset, hold the start pose; returns the bridge's scheduler holding it (its source)."""
     stand.reset()
     _, q_hip, q_knee = stand.start_pose()
     stand.set_setpoint(
         ActuatorSetpoint(np.array([q_hip, q_knee]), np.zeros(2), np.full(2, 30.0),
                          np.full(2, 0.3), np.zeros(2))
     )
+    scheduler = SetpointScheduler()
+    scheduler.submit(
+        SetpointTrajectory.hold((q_hip, q_knee), (30.0, 30.0), (0.3, 0.3)), stand.time_s, 0.0
+    )
+    return scheduler
 
 
 def physics_speed() -> list[tuple[str, float, float]]:
@@ -70,8 +78,10 @@ def physics_speed() -> list[tuple[str, float, float]]:
         backend = PybulletBackend(stand)
 
         def bridge_pattern() -> None:
-            for _ in range(int(SIM_SECONDS * 1000)):
-                backend.advance(1e-3)
+            scheduler = _standing(stand)
+            for k in range(int(SIM_SECONDS * 1000)):
+                scheduler.update(backend.now_s(), k * 1e-3)
+                backend.advance(1e-3, scheduler)
                 backend.read()
 
         for label, run in (
@@ -216,10 +226,11 @@ def bridge_speed(iterations: int) -> tuple[float, float]:
         backend = PybulletBackend(s)
         best_wall = best_cpu = 0.0
         for _ in range(3):
-            _standing(s)
+            scheduler = _standing(s)
             started, started_cpu = time.perf_counter(), time.process_time()
-            for _ in range(int(SIM_SECONDS * 1000)):
-                backend.advance(1e-3)
+            for k in range(int(SIM_SECONDS * 1000)):
+                scheduler.update(backend.now_s(), k * 1e-3)
+                backend.advance(1e-3, scheduler)
                 backend.read()
             best_wall = max(best_wall, SIM_SECONDS / (time.perf_counter() - started))
             best_cpu = max(best_cpu, SIM_SECONDS / (time.process_time() - started_cpu))

@@ -25,7 +25,8 @@ controller:
     move_speed_rad_s: 2.0       # peak speed of the slow moves (idle, crouch)
     settle_time_s: 0.2
     retract_time_s: 0.08        # retraction to the landing pose after the plan's end
-    trajectory_lead_s: 0.02     # the jump trajectory starts 20 ms after the newest state
+    trajectory_lead_s: 0.1      # the jump trajectory starts 0.1 s after the newest state: it
+                                # is built (~10 ms) and delivered before (late ones start whole)
     contact_on_n: 2.0           # the shared contact detector (the force logger's too)
     contact_off_n: 1.0
     contact_samples: 2

@@ -4,6 +4,9 @@
 # docs/optimiser.md.
 optimiser:
   ros__parameters:
+    model: knee_extensor        # knee_extensor (the box below) | detailed_leg (leg_description's
+                                # link masses, rotor inertia and motor line)
+    leg_description: ""         # detailed_leg: '' = config/leg.yaml (the bridge's and controller's)
     body_mass_kg: 0.66          # lumped mass M on the rail (thesis 2.1.3)
     link_length_m: 0.12         # thigh = shank length l (thesis 2.1.3)
     tau_max: 9.7                # knee/hip effective (after-gear) torque limit, N m

@@ -165,11 +165,11 @@ class ControllerConfig:
     min_move_time_s: float = 0.3
     settle_time_s: float = 0.2
     retract_time_s: float = 0.08
-    trajectory_lead_s: float = 0.02
+    trajectory_lead_s: float = 0.1
     trajectory_sample_s: float = 0.01
     stand_velocity_tolerance_rad_s: float = 0.2
     stand_position_tolerance_rad: float = 0.1
-    enable_velocity_tolerance_rad_s: float = 2.0
+    enable_velocity_tolerance_rad_s: float = 5.0
     enable_rail_speed_tolerance_m_s: float = 0.5
     rail_is_measured: bool = True
     contact_on_n: float = ContactConfig.contact_on_n

@@ -1,4 +1,9 @@
-"""The ``optimiser`` node: the knee-extensor jump optimiser as a ROS 2 service.
+"""The ``optimiser`` node: the jump optimisers as a ROS 2 service.
+
+``model`` chooses the model: ``knee_extensor`` (thesis chapter 2, the box ``tau_max`` /
+``omega_max``) or ``detailed_leg`` (link masses, rotor inertia, foot offset and the motor's
+torque-speed line through the gear ratio of ``leg_description``: the plan the realistic
+stand's controller accepts).
 
 * Service ``/qddleg/optimise`` (std_srvs/srv/Trigger): solves with the current parameters;
   replies ``success=True`` and a JSON summary in ``message`` (keys ``h_max``, ``h_to``,
@@ -35,7 +40,10 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from qddleg_core.errors import ConfigError
+from qddleg_core.leg import LegDescription, load_leg_description, resolve_leg_path
+from qddleg_core.optimisation.detailed_leg import DetailedLegOptimiser
 from qddleg_core.optimisation.knee_extensor import (
+    SERVICE_PARAMETERS,
     KneeExtensorConfig,
     KneeExtensorOptimiser,
 )
@@ -50,7 +58,23 @@ LIMIT_PARAMETERS = ("tau_max", "omega_max")
 
 _DEFAULTS = KneeExtensorConfig()
 
+MODELS = ("knee_extensor", "detailed_leg")
+
 PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
+    ParameterSpec(
+        "model",
+        "knee_extensor",
+        "knee_extensor: the thesis's model under the box tau_max / omega_max; detailed_leg: "
+        "link masses, rotor inertia and the motor's torque-speed line through the gear ratio "
+        "of leg_description (tau_max / omega_max unused)",
+        choices=MODELS,
+    ),
+    ParameterSpec(
+        "leg_description",
+        "",
+        "detailed_leg: the leg description YAML (a path, or a name in config/; '' = "
+        "config/leg.yaml), the one the bridge and the controller use",
+    ),
     ParameterSpec(
         "body_mass_kg", _DEFAULTS.body_mass_kg, "lumped mass M on the rail (kg)", 1e-3, 100.0
     ),
@@ -136,20 +160,40 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
 
 def config_from_parameters(values: dict[str, Any]) -> KneeExtensorConfig:
     """Build the validated config from parameter values (raises ConfigError)."""
-    return KneeExtensorConfig.from_mapping(values, field_prefix=NODE_NAME)
+    model_fields = {k: v for k, v in values.items() if k not in SERVICE_PARAMETERS}
+    return KneeExtensorConfig.from_mapping(model_fields, field_prefix=NODE_NAME)
+
+
+def leg_from_parameters(values: dict[str, Any]) -> LegDescription:
+    """The detailed model's leg description (raises ConfigError if it cannot be read)."""
+    return load_leg_description(resolve_leg_path(str(values["leg_description"])))
 
 
 def _validate_all(values: dict[str, Any]) -> str | None:
     try:
         config_from_parameters(values)
+        if values["model"] == "detailed_leg":
+            leg_from_parameters(values)
     except ConfigError as error:
         return str(error)
     return None
 
 
-def _model_key(config: KneeExtensorConfig) -> KneeExtensorConfig:
-    """The config with the limits normalised: equal keys need no rebuild."""
-    return config.replace(tau_max=_DEFAULTS.tau_max_nm, omega_max=_DEFAULTS.omega_max_rad_s)
+def _model_key(config: KneeExtensorConfig, values: dict[str, Any]) -> tuple[Any, ...]:
+    """The model with the limits normalised: equal keys need no rebuild."""
+    normalised = config.replace(tau_max=_DEFAULTS.tau_max_nm, omega_max=_DEFAULTS.omega_max_rad_s)
+    if values["model"] == "detailed_leg":
+        return ("detailed_leg", str(values["leg_description"]), normalised)
+    return ("knee_extensor", normalised)
+
+
+def build_optimiser(
+    config: KneeExtensorConfig, values: dict[str, Any]
+) -> KneeExtensorOptimiser | DetailedLegOptimiser:
+    """The optimiser of the ``model`` parameter, built once (warm-started afterwards)."""
+    if values["model"] == "detailed_leg":
+        return DetailedLegOptimiser(leg_from_parameters(values), config)
+    return KneeExtensorOptimiser(config)
 
 
 class OptimiserNode(Node):
@@ -158,10 +202,14 @@ class OptimiserNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         values = declare_parameters(self, PARAMETER_SPECS, _validate_all)
-        config = config_from_parameters(values)
+        try:
+            config = config_from_parameters(values)
+            self._optimiser = build_optimiser(config, values)
+        except ConfigError as error:
+            raise ValueError(str(error)) from None
         self._lock = threading.Lock()
-        self._optimiser = KneeExtensorOptimiser(config)
-        self._model = _model_key(config)
+        self._model = _model_key(config, values)
+        self._model_name = str(values["model"])
         self._solves = 0
         self._failures = 0
         self._last_summary: dict[str, Any] = {}
@@ -173,29 +221,41 @@ class OptimiserNode(Node):
             Trigger, OPTIMISE_SERVICE, self._on_optimise, callback_group=self._solve_group
         )
         self.create_timer(1.0, self._publish_diagnostics)
+        limits = (
+            f"tau_max={config.tau_max_nm} N m, omega_max={config.omega_max_rad_s} rad/s"
+            if self._model_name == "knee_extensor"
+            else f"the motor line of leg {values['leg_description'] or 'leg.yaml'}"
+        )
         self.get_logger().info(
-            f"optimiser ready: N={config.node_count}, tau_max={config.tau_max_nm} N m, "
-            f"omega_max={config.omega_max_rad_s} rad/s (NLP built in "
-            f"{self._optimiser.build_time_s * 1e3:.0f} ms)"
+            f"optimiser ready: model {self._model_name}, N={config.node_count}, {limits} "
+            f"(NLP built in {self._optimiser.build_time_s * 1e3:.0f} ms)"
         )
 
     def solve_current(self) -> tuple[bool, str]:
         """Solve with the current parameters; returns (success, message) for the service."""
+        values = parameter_values(self, PARAMETER_SPECS)
         try:
-            config = config_from_parameters(parameter_values(self, PARAMETER_SPECS))
+            config = config_from_parameters(values)
         except ConfigError as error:  # cannot happen after validation, but never crash
             return False, f"invalid parameters: {error}"
         with self._lock:
-            model = _model_key(config)
+            model = _model_key(config, values)
             if model != self._model:
                 # The new NLP starts cold: a plan of another model (re-sampled to another N,
                 # say) is no better a start than the cold guess, and could hold the solve in
                 # another local optimum (issue 12).
                 self.get_logger().info("model parameters changed: rebuilding the NLP")
-                self._optimiser = KneeExtensorOptimiser(config)
+                try:
+                    self._optimiser = build_optimiser(config, values)
+                except ConfigError as error:
+                    return False, f"invalid model: {error}"
                 self._model = model
+                self._model_name = str(values["model"])
             try:
-                plan = self._optimiser.solve(config.tau_max_nm, config.omega_max_rad_s)
+                if isinstance(self._optimiser, DetailedLegOptimiser):
+                    plan = self._optimiser.solve()
+                else:
+                    plan = self._optimiser.solve(config.tau_max_nm, config.omega_max_rad_s)
             except ConfigError as error:
                 return False, f"invalid limits: {error}"
         self._solves += 1
@@ -209,6 +269,7 @@ class OptimiserNode(Node):
         self._last_error = ""
         self._plan_publisher.publish(jump_plan_to_msg(plan, self._now_s()))
         summary = plan.summary()
+        summary["model"] = self._model_name
         for key in ("warm_started", "cold_checked"):  # how this optimum was found (issue 12)
             summary[key] = bool(plan.extras.get(key, 0.0))
         self._last_summary = summary

@@ -11,7 +11,7 @@ import psutil
 import pytest
 from conftest import REPO, ros_env
 
-from qddleg_ros.tools.bringup import NodeSpec, default_command_mode, node_set, parse_overrides
+from qddleg_ros.tools.bringup import NodeSpec, node_set, parse_overrides
 
 pytestmark = pytest.mark.ros
 
@@ -41,10 +41,6 @@ def test_node_set_overrides_follow_the_options():
     with pytest.raises(ValueError):
         parse_overrides(["controller-kp=1"])
     assert NodeSpec("x", "controller", None, {"a": True}).argv()[-2:] == ["-p", "a:=true"]
-    # auto: effort where the controller closes the loop in lockstep, impedance in realtime.
-    assert default_command_mode("auto", "lockstep") == "effort"
-    assert default_command_mode("auto", "realtime") == "impedance"
-    assert default_command_mode("effort", "realtime") == "effort"
 
 
 def _run_set(

@@ -101,11 +101,14 @@ def test_every_subcommand_answers_help_without_starting_anything(tmp_path: Path)
             for spec in specs:
                 (row,) = [i for i, line in enumerate(lines) if line.startswith(f"  {spec.name} ")]
                 assert spec.description in lines[row + 1], (name, spec.name)
-    row = next(line for line in outputs["optimiser"].splitlines() if "tau_max " in line)
+    row = next(line for line in outputs["optimiser"].splitlines()
+               if line.startswith("  tau_max "))
     assert row.split()[1:] == ["float", "9.7"]
-    row = next(line for line in outputs["force-logger"].splitlines() if "output_dir " in line)
+    row = next(line for line in outputs["force-logger"].splitlines()
+               if line.startswith("  output_dir "))
     assert row.split()[1:] == ["string", "bags"]
-    row = next(line for line in outputs["sim-bridge"].splitlines() if "physics_rate_hz" in line)
+    row = next(line for line in outputs["sim-bridge"].splitlines()
+               if line.startswith("  physics_rate_hz "))
     assert row.split()[1:] == ["float", "4000"]
     assert "with backend:=hardware" in outputs["sim-bridge"]
 

@@ -419,8 +419,9 @@ def test_push_off_energy_balance_within_a_tenth_of_a_percent(name):
     up to 1 rad/s ahead of their joints). The knee-extensor stand has no rotors (control case).
     """
     pytest.importorskip("casadi")
-    from qddleg_core.controller import ControllerConfig, PlanTrajectory
+    from qddleg_core.controller import ControllerConfig, plan_trajectory
     from qddleg_core.optimisation.knee_extensor import KneeExtensorConfig, KneeExtensorOptimiser
+    from qddleg_core.trajectory import TrajectoryPlayer
 
     config = KneeExtensorConfig.load()
     if name == "realistic":
@@ -430,11 +431,12 @@ def test_push_off_energy_balance_within_a_tenth_of_a_percent(name):
     else:
         leg, plan = LEG_KE, KneeExtensorOptimiser(config).solve(9.7, 37.0)
     assert plan.success, plan.status
-    trajectory = PlanTrajectory(plan)
     gains = ControllerConfig()
-    kp, kd = np.array(gains.kp_nm_per_rad), np.array(gains.kd_nm_s_per_rad)
+    trajectory = TrajectoryPlayer(
+        plan_trajectory(plan, gains.kp_nm_per_rad, gains.kd_nm_s_per_rad), 0.0
+    )
     with SimulatedStand(leg) as sim:
-        start = trajectory.sample(0.0)
+        start = trajectory.setpoint_at(0.0)
         sim.reset((float(plan.z_m[0]), *map(float, start.position_rad)))
         per_ms = round(1e-3 / sim.dt_s)  # the controller's 1 kHz commands
         samples = {}
@@ -442,14 +444,11 @@ def test_push_off_energy_balance_within_a_tenth_of_a_percent(name):
         def setpoint(k: int) -> ActuatorSetpoint:
             i = k // per_ms
             if i not in samples:
-                ref = trajectory.sample(i * per_ms * sim.dt_s)
-                samples[i] = ActuatorSetpoint(
-                    ref.position_rad, ref.velocity_rad_s, kp, kd, ref.torque_nm
-                )
+                samples[i] = trajectory.setpoint_at(i * per_ms * sim.dt_s)
             return samples[i]
 
         gain, work, positions = run_energy_balance(
-            sim, int(trajectory.duration_s / sim.dt_s), setpoint
+            sim, int(trajectory.end_s / sim.dt_s), setpoint
         )
         assert sim.wrench().force[2] > 0.0  # still pushing: the window is the stance
     assert positions[-1, 0] > plan.z_m[0] + 0.03  # it really pushed off

@@ -213,7 +213,14 @@ class KneeExtensorConfig:
             data = data["optimiser"]
         if isinstance(data, Mapping) and "ros__parameters" in data:
             data = data["ros__parameters"]
+        if isinstance(data, Mapping):  # the node's choice of model is not a field of it
+            data = {k: v for k, v in data.items() if k not in SERVICE_PARAMETERS}
         return cls.from_mapping(data or {})
+
+
+SERVICE_PARAMETERS: tuple[str, ...] = ("model", "leg_description")
+"""Parameters of the optimiser node in ``config/optimiser.yaml`` that choose the model (and
+its leg) rather than configure it; :meth:`KneeExtensorConfig.load` skips them."""
 
 
 def validate_config(config: KneeExtensorConfig) -> None:

@@ -242,13 +242,6 @@ class ProcessSet:
         self.stop()
 
 
-def default_command_mode(mode: str, timing: str) -> str:
-    """Resolve ``auto``: effort in lockstep, impedance in realtime."""
-    if mode != "auto":
-        return mode
-    return "effort" if timing == "lockstep" else "impedance"
-
-
 def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, Any]]:
     """``node:name:=value`` strings to ``{node: {name: value}}`` (values parsed as YAML)."""
     import yaml
@@ -274,10 +267,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--command-mode",
-        choices=("auto", "effort", "impedance"),
-        default="auto",
-        help="auto: effort in lockstep, impedance in realtime (the bridge closes the PD at its "
-        "physics rate; effort through DDS latency is not stable with the stance gains)",
+        choices=("impedance", "effort"),
+        default="impedance",
+        help="impedance: the controller sends trajectories with gains and the bridge closes the "
+        "PD at its physics rate; effort: the controller closes it per joint state through "
+        "DDS (deterministic in lockstep only)",
     )
     parser.add_argument("--timing", choices=("realtime", "lockstep"), default="realtime")
     parser.add_argument(
@@ -314,7 +308,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run a set until SIGINT/SIGTERM, ``--duration`` or a node exits."""
     args_list = list(sys.argv if argv is None else argv)[1:]
     args = build_parser().parse_args(args_list)
-    mode = default_command_mode(args.command_mode, args.timing)
+    mode = args.command_mode
     try:
         extra = parse_overrides(args.overrides)
         params_files = {}

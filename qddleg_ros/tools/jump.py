@@ -40,13 +40,15 @@ from qddleg_core import GRAVITY_M_S2
 from qddleg_core.controller import plan_trajectory
 from qddleg_core.leg import LegDescription, config_path, load_leg_description
 from qddleg_core.plan import JumpPlan
-from qddleg_core.trajectory import TrajectoryPlayer
-from qddleg_ros.tools.bringup import ProcessSet, default_command_mode, node_set
+from qddleg_core.trajectory import SetpointTrajectory, TrajectoryPlayer
+from qddleg_ros.tools.bringup import ProcessSet, node_set
 
 THESIS_TAU_MAX_NM = 9.7
 THESIS_OMEGA_MAX_RAD_S = 37.0
 STANDS = {"knee_extensor": "leg_knee_extensor.yaml", "realistic": "leg.yaml"}
 TOLERANCE = 0.10
+STAND_RETRY_S = 3.0
+"""Enabled but not standing for this long: ask to enable (move to the stand pose) again."""
 
 
 class JumpError(RuntimeError):
@@ -78,6 +80,7 @@ class Monitor:
         self.controller: list[dict[str, Any]] = []
         self.plan: JumpPlan | None = None
         self.bridge_status: dict[str, str] = {}
+        self.scheduled: list[SetpointTrajectory] = []
         self.node.create_subscription(
             JointState, names.JOINT_STATES_TOPIC, self._on_state, qos.RECORDER_QOS
         )
@@ -92,6 +95,9 @@ class Monitor:
         )
         self.node.create_subscription(
             DiagnosticArray, names.DIAGNOSTICS_TOPIC, self._on_diagnostics, qos.STATUS_QOS
+        )
+        self.node.create_subscription(
+            JointTrajectory, names.JOINT_TRAJECTORY_TOPIC, self._on_trajectory, qos.RECORDER_QOS
         )
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -133,6 +139,25 @@ class Monitor:
             return
         with self.lock:
             self.plan = plan
+
+    def _on_trajectory(self, msg: Any) -> None:
+        from qddleg_msgs_py.conversions import MessageError, setpoint_trajectory_from_msg
+
+        try:
+            trajectory = setpoint_trajectory_from_msg(msg)
+        except MessageError:
+            return
+        if not math.isnan(trajectory.start_s):  # scheduled ahead (the jumps)
+            with self.lock:
+                self.scheduled.append(trajectory)
+
+    def commanded(self, time_s: float) -> TrajectoryPlayer | None:
+        """The scheduled trajectory running at ``time_s`` (bridge clock), if any."""
+        with self.lock:
+            candidates = [
+                t for t in self.scheduled if t.start_s <= time_s <= t.start_s + t.duration_s
+            ]
+        return TrajectoryPlayer(candidates[-1], candidates[-1].start_s) if candidates else None
 
     def _on_diagnostics(self, msg: Any) -> None:
         for status in msg.status:
@@ -281,8 +306,13 @@ def achieved_metrics(
     plan: JumpPlan,
     leg: LegDescription,
     push_starts_s: Sequence[float | None],
+    commanded: Sequence[TrajectoryPlayer | None] = (),
 ) -> list[dict[str, Any]]:
-    """Per jump: apex, take-off speed, stance time, peak force, tracking error, limits."""
+    """Per jump: apex, take-off speed, stance time, peak force, tracking error, limits.
+
+    The push-off tracking error is measured against what the controller commanded (its jump
+    trajectory, ``commanded``), else against the plan's nodes.
+    """
     from qddleg_core.jump_metrics import ContactConfig, analyse
 
     weight = leg.total_mass_kg * GRAVITY_M_S2
@@ -298,7 +328,7 @@ def achieved_metrics(
     )
     if not jumps:
         raise JumpError("no complete jump (take-off and touch-down) in the streams")
-    reference = TrajectoryPlayer(plan_trajectory(plan, (0.0, 0.0), (0.0, 0.0)), 0.0)
+    planned = TrajectoryPlayer(plan_trajectory(plan, (0.0, 0.0), (0.0, 0.0)), 0.0)
     t = data["t"]
     limits = [leg.hip_limits, leg.knee_limits]
     results = []
@@ -329,11 +359,17 @@ def achieved_metrics(
         if push is not None and math.isfinite(push):
             result["push_start_s"] = push
             mask = (t >= push) & (t <= push + plan.stance_time_s)
+            command = commanded[index] if index < len(commanded) else None
             if np.any(mask):
-                planned = np.array(
-                    [reference.setpoint_at(ti - push).position_rad for ti in t[mask]]
-                )
-                error = data["position"][mask][:, 1:3] - planned
+                if command is not None:
+                    reference = np.array([command.setpoint_at(ti).position_rad for ti in t[mask]])
+                    result["tracking_reference"] = "commanded"
+                else:
+                    reference = np.array(
+                        [planned.setpoint_at(ti - push).position_rad for ti in t[mask]]
+                    )
+                    result["tracking_reference"] = "plan"
+                error = data["position"][mask][:, 1:3] - reference
                 result["tracking_rms_rad"] = [float(v) for v in np.sqrt(np.mean(error**2, axis=0))]
                 result["tracking_max_rad"] = [float(v) for v in np.max(np.abs(error), axis=0)]
         # Limits over the jump (from 2 s before push-off to 1 s after touch-down): joint
@@ -455,6 +491,7 @@ def wait_for_stand(monitor: Monitor, processes: ProcessSet, timeout_s: float) ->
     seen = monitor.controller_count()
     last_note = ""
     next_print = 0.0
+    asked = time.monotonic()
     while time.monotonic() < deadline:
         exited = processes.exited()
         if exited:
@@ -465,10 +502,15 @@ def wait_for_stand(monitor: Monitor, processes: ProcessSet, timeout_s: float) ->
             return
         phase = state.get("phase")
         note = f"phase {phase}"
-        if fresh and phase in ("disabled", "damping"):
+        # disabled or damping: enable; enabled but still not standing after a while (the stand
+        # was reset under it, say): enable again, which moves to the stand pose from where the
+        # leg is
+        stuck = phase in ("idle", "stand") and time.monotonic() - asked > STAND_RETRY_S
+        if fresh and (phase in ("disabled", "damping") or stuck):
             reply = monitor.call(names.ENABLE_SERVICE, kind="setbool", data=True, timeout_s=10.0)
             note = f"enable: {reply.message}"
             seen = monitor.controller_count()
+            asked = time.monotonic()
         if note != last_note or time.monotonic() >= next_print:
             remaining = deadline - time.monotonic()
             _progress(f"waiting for the stand pose ({note}; {remaining:.0f} s left)")
@@ -642,7 +684,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "stance_time_s": float(planned["stance_time"]),
         "peak_ground_force_n": float(plan.peak_force_n),
     }
-    jumps = achieved_metrics(data, plan, leg, [r["push_start_s"] for r in runs])
+    pushes = [r["push_start_s"] for r in runs]
+    jumps = achieved_metrics(
+        data,
+        plan,
+        leg,
+        pushes,
+        [monitor.commanded(p) if p is not None else None for p in pushes],
+    )
     summary["thesis_plan"] = planned
     summary["predicted"] = predicted
     summary["runs"] = []
@@ -760,9 +809,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--stand", choices=sorted(STANDS), default="knee_extensor")
     parser.add_argument(
         "--command-mode",
-        choices=("auto", "effort", "impedance"),
-        default="auto",
-        help="auto: effort in lockstep, impedance in realtime",
+        choices=("impedance", "effort"),
+        default="impedance",
+        help="impedance: trajectories with gains, the PD closed in the bridge at its physics "
+        "rate; effort: the controller closes the PD per joint state (lockstep only)",
     )
     parser.add_argument("--timing", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument(
@@ -798,7 +848,6 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the jump; exit 0 when it ran (and, on the knee-extensor stand, met the 10 %)."""
     args = build_parser().parse_args(list(sys.argv if argv is None else argv)[1:])
-    args.command_mode = default_command_mode(args.command_mode, args.timing)
     if args.timing == "realtime" and args.command_mode == "effort":
         print(
             "qddleg jump: warning: effort mode closes the joint PD through DDS (several ms of "
