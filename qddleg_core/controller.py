@@ -482,9 +482,13 @@ class JumpController:
 
     def add_wrench(self, wrench: WrenchSample) -> None:
         """Feed the contact detector (every wrench sample, in time order)."""
-        if np.all(np.isfinite(wrench.force)) and math.isfinite(wrench.stamp_s):
-            self.detector.update(float(wrench.stamp_s), float(wrench.force[2]))
-            self._wrench_stamp_s = max(self._wrench_stamp_s, float(wrench.stamp_s))
+        self.add_vertical_force(float(wrench.stamp_s), float(wrench.force[2]))
+
+    def add_vertical_force(self, stamp_s: float, force_z_n: float) -> None:
+        """Feed the contact detector one vertical ground force sample (N) at ``stamp_s``."""
+        if math.isfinite(force_z_n) and math.isfinite(stamp_s):
+            self.detector.update(stamp_s, force_z_n)
+            self._wrench_stamp_s = max(self._wrench_stamp_s, stamp_s)
 
     def restart_clock(self) -> None:
         """The states' clock went backwards (a restarted bridge): forget the contact state."""

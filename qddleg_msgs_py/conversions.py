@@ -35,6 +35,12 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from qddleg_core import ACTUATED_JOINT_NAMES, JOINT_NAMES
 from qddleg_core.errors import CommandError
 from qddleg_core.plan import JumpPlan
+from qddleg_core.recording.cdr import (
+    JointStateEncoder,
+    WrenchStampedEncoder,
+    joint_state_fields,
+    wrench_stamped_fields,
+)
 from qddleg_core.records import HealthStatus, LegState, WrenchSample
 from qddleg_core.trajectory import SetpointTrajectory
 
@@ -45,11 +51,9 @@ class MessageError(ValueError):
 
 def time_to_msg(stamp_s: float) -> Time:
     """Seconds to builtin_interfaces/Time."""
-    seconds = math.floor(stamp_s)
-    nanoseconds = int(round((stamp_s - seconds) * 1e9))
-    if nanoseconds >= 1_000_000_000:
-        seconds, nanoseconds = seconds + 1, nanoseconds - 1_000_000_000
-    return Time(sec=int(seconds), nanosec=nanoseconds)
+    stamp = Time()
+    set_stamp(stamp, stamp_s)
+    return stamp
 
 
 def time_from_msg(stamp: Time) -> float:
@@ -71,15 +75,68 @@ def duration_from_msg(duration: Duration) -> float:
 # --- joint states --------------------------------------------------------------------------
 
 
-def leg_state_to_msg(state: LegState) -> JointState:
-    """LegState to sensor_msgs/JointState (rail, hip, knee)."""
-    msg = JointState()
-    msg.header.stamp = time_to_msg(state.stamp_s)
-    msg.name = list(JOINT_NAMES)
-    msg.position = [float(v) for v in state.position]
-    msg.velocity = [float(v) for v in state.velocity]
-    msg.effort = [float(v) for v in state.effort]
+def set_stamp(stamp: Time, stamp_s: float) -> None:
+    """Write ``stamp_s`` into an existing builtin_interfaces/Time (no new objects)."""
+    seconds = math.floor(stamp_s)
+    nanoseconds = int(round((stamp_s - seconds) * 1e9))
+    if nanoseconds >= 1_000_000_000:
+        seconds, nanoseconds = seconds + 1, nanoseconds - 1_000_000_000
+    stamp.sec, stamp.nanosec = int(seconds), nanoseconds
+
+
+def leg_state_to_msg(state: LegState, msg: JointState | None = None) -> JointState:
+    """LegState to sensor_msgs/JointState (rail, hip, knee).
+
+    Given ``msg`` (a message of a previous call), its fields are overwritten instead of building
+    a new one: a publisher at 1 kHz spends a third of its conversion time constructing the
+    message objects.
+    """
+    if msg is None:
+        msg = JointState()
+        msg.name = list(JOINT_NAMES)
+    set_stamp(msg.header.stamp, float(state.stamp_s))
+    msg.position = np.asarray(state.position, dtype=float).tolist()
+    msg.velocity = np.asarray(state.velocity, dtype=float).tolist()
+    msg.effort = np.asarray(state.effort, dtype=float).tolist()
     return msg
+
+
+class StateStreamEncoder:
+    """LegState and WrenchSample straight to the CDR bytes of /joint_states and
+    /qddleg/wrench (``Publisher.publish`` takes bytes): the bridge's 1 kHz publishing path
+    builds no message objects (the same bytes as :func:`leg_state_to_msg` /
+    :func:`wrench_to_msg` serialised; tested against rclpy's deserialiser)."""
+
+    def __init__(self, wrench_frame_id: str = "ground") -> None:
+        self._state = JointStateEncoder(JOINT_NAMES)
+        self._wrench = WrenchStampedEncoder(wrench_frame_id)
+        self._frame = wrench_frame_id
+
+    def state(self, state: LegState) -> bytes:
+        """The /joint_states message of ``state``."""
+        return self._state.encode(
+            float(state.stamp_s),
+            np.asarray(state.position, dtype=float).tolist(),
+            np.asarray(state.velocity, dtype=float).tolist(),
+            np.asarray(state.effort, dtype=float).tolist(),
+        )
+
+    def wrench(self, sample: WrenchSample) -> bytes:
+        """The /qddleg/wrench message of ``sample`` (its frame must be the encoder's)."""
+        if sample.frame_id != self._frame:
+            return bytes(serialize_wrench(sample))
+        return self._wrench.encode(
+            float(sample.stamp_s),
+            np.asarray(sample.force, dtype=float).tolist(),
+            np.asarray(sample.torque, dtype=float).tolist(),
+        )
+
+
+def serialize_wrench(sample: WrenchSample) -> bytes:
+    """A wrench of any frame serialised by rclpy (the encoder's slow path)."""
+    from rclpy.serialization import serialize_message
+
+    return bytes(serialize_message(wrench_to_msg(sample)))
 
 
 def leg_state_from_msg(msg: JointState) -> LegState:
@@ -108,6 +165,66 @@ def leg_state_from_msg(msg: JointState) -> LegState:
         if not np.all(np.isfinite(values)):
             raise MessageError(f"{label} holds a non-finite value")
     return LegState(time_from_msg(msg.header.stamp), arrays[0], arrays[1], effort)
+
+
+def leg_state_from_cdr(data: bytes) -> LegState:
+    """A serialised sensor_msgs/JointState (raw subscription bytes) to a validated LegState.
+
+    The same contract as :func:`leg_state_from_msg`, read straight from the CDR bytes
+    (:func:`qddleg_core.recording.cdr.joint_state_fields`) without building the message:
+    about a third of the cost of taking the message as an object at 1 kHz. Bytes that are not
+    plain little-endian CDR are deserialised the usual way.
+
+    Raises:
+        MessageError: as :func:`leg_state_from_msg`.
+    """
+    fields = joint_state_fields(data)
+    if fields is None:
+        from rclpy.serialization import deserialize_message
+
+        try:
+            return leg_state_from_msg(deserialize_message(data, JointState))
+        except MessageError:
+            raise
+        except Exception as error:  # noqa: BLE001 - malformed bytes
+            raise MessageError(f"joint state does not deserialise: {error}") from None
+    stamp, names, positions, velocities, efforts = fields
+    count = len(names)
+    try:
+        index = [names.index(joint) for joint in JOINT_NAMES]
+    except ValueError:
+        missing = [joint for joint in JOINT_NAMES if joint not in names]
+        raise MessageError(f"joint state lacks joint {missing[0]!r}") from None
+    for label, values in (("position", positions), ("velocity", velocities)):
+        if len(values) != count:
+            raise MessageError(f"{label} has {len(values)} values for {count} names")
+    if efforts and len(efforts) != count:
+        raise MessageError(f"effort has {len(efforts)} values for {count} names")
+    position = [positions[i] for i in index]
+    velocity = [velocities[i] for i in index]
+    effort = [efforts[i] for i in index] if efforts else [0.0, 0.0, 0.0]
+    for label, values in (("position", position), ("velocity", velocity), ("effort", effort)):
+        if not all(math.isfinite(v) for v in values):
+            raise MessageError(f"{label} holds a non-finite value")
+    return LegState(stamp, np.array(position), np.array(velocity), np.array(effort))
+
+
+def vertical_force_from_cdr(data: bytes) -> tuple[float, float]:
+    """``(stamp_s, force.z)`` of a serialised geometry_msgs/WrenchStamped (raw bytes).
+
+    Raises:
+        MessageError: if the bytes do not deserialise.
+    """
+    fields = wrench_stamped_fields(data)
+    if fields is not None:
+        return fields[0], fields[1][2]
+    from rclpy.serialization import deserialize_message
+
+    try:
+        msg = deserialize_message(data, WrenchStamped)
+    except Exception as error:  # noqa: BLE001 - malformed bytes
+        raise MessageError(f"wrench does not deserialise: {error}") from None
+    return time_from_msg(msg.header.stamp), float(msg.wrench.force.z)
 
 
 # --- drive setpoint trajectories -----------------------------------------------------------
@@ -254,15 +371,18 @@ def heartbeat_to_msg(stamp_s: float, source: str = "") -> Header:
 # --- wrench --------------------------------------------------------------------------------
 
 
-def wrench_to_msg(sample: WrenchSample) -> WrenchStamped:
-    """WrenchSample to geometry_msgs/WrenchStamped."""
-    msg = WrenchStamped()
-    msg.header.stamp = time_to_msg(sample.stamp_s)
+def wrench_to_msg(sample: WrenchSample, msg: WrenchStamped | None = None) -> WrenchStamped:
+    """WrenchSample to geometry_msgs/WrenchStamped (into ``msg`` if given, as
+    :func:`leg_state_to_msg`)."""
+    if msg is None:
+        msg = WrenchStamped()
+    set_stamp(msg.header.stamp, float(sample.stamp_s))
     msg.header.frame_id = sample.frame_id
-    fx, fy, fz = (float(v) for v in sample.force)
-    tx, ty, tz = (float(v) for v in sample.torque)
-    msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = fx, fy, fz
-    msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = tx, ty, tz
+    fx, fy, fz = np.asarray(sample.force, dtype=float).tolist()
+    tx, ty, tz = np.asarray(sample.torque, dtype=float).tolist()
+    force, torque = msg.wrench.force, msg.wrench.torque
+    force.x, force.y, force.z = fx, fy, fz
+    torque.x, torque.y, torque.z = tx, ty, tz
     return msg
 
 

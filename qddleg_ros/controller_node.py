@@ -65,9 +65,9 @@ from qddleg_msgs_py.conversions import (
     diagnostics_to_msg,
     heartbeat_to_msg,
     jump_plan_from_msg,
-    leg_state_from_msg,
+    leg_state_from_cdr,
     setpoint_trajectory_to_msg,
-    wrench_from_msg,
+    vertical_force_from_cdr,
 )
 from qddleg_ros.node_support import (
     ParameterSpec,
@@ -219,6 +219,7 @@ class ControllerNode(Node):
         self._last_sent: SetpointTrajectory | None = None
         self._subscribers = 0
         self.rejected_states = 0
+        self.rejected_wrenches = 0
         self.rejected_plans = 0
         self.published_trajectories = 0
         self.published_efforts = 0
@@ -239,14 +240,16 @@ class ControllerNode(Node):
         self._diag_pub = self.create_publisher(
             DiagnosticArray, names.DIAGNOSTICS_TOPIC, qos.STATUS_QOS
         )
+        # raw: the states and wrenches are read straight from their CDR bytes (building the
+        # message objects was a third of this node's CPU at 2 kHz)
         self.create_subscription(
-            JointState, names.JOINT_STATES_TOPIC, self._on_state, qos.CONTROL_INPUT_QOS
+            JointState, names.JOINT_STATES_TOPIC, self._on_state, qos.CONTROL_INPUT_QOS, raw=True
         )
         self.create_subscription(
             JointTrajectory, names.JUMP_PLAN_TOPIC, self._on_plan, qos.PLAN_QOS
         )
         self.create_subscription(
-            WrenchStamped, names.WRENCH_TOPIC, self._on_wrench, qos.CONTROL_INPUT_QOS
+            WrenchStamped, names.WRENCH_TOPIC, self._on_wrench, qos.CONTROL_INPUT_QOS, raw=True
         )
         self.create_service(Trigger, names.JUMP_SERVICE, self._on_jump)
         self.create_service(Trigger, names.STOP_SERVICE, self._on_stop)
@@ -271,9 +274,9 @@ class ControllerNode(Node):
 
     # --- inputs -------------------------------------------------------------------------
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, data: bytes) -> None:
         try:
-            state = leg_state_from_msg(msg)
+            state = leg_state_from_cdr(data)
         except MessageError as error:
             self.rejected_states += 1
             self.get_logger().warning(f"joint state rejected: {error}", throttle_duration_sec=1.0)
@@ -338,12 +341,16 @@ class ControllerNode(Node):
         self._heartbeat_pub.publish(heartbeat_to_msg(stamp_s, NODE_NAME))
         self.heartbeats += 1
 
-    def _on_wrench(self, msg: WrenchStamped) -> None:
+    def _on_wrench(self, data: bytes) -> None:
         if not self._use_wrench:
             return
-        sample = wrench_from_msg(msg)
+        try:
+            stamp_s, force_z_n = vertical_force_from_cdr(data)
+        except MessageError:
+            self.rejected_wrenches += 1
+            return
         with self._lock:
-            self.controller.add_wrench(sample)
+            self.controller.add_vertical_force(stamp_s, force_z_n)
 
     def _on_plan(self, msg: JointTrajectory) -> None:
         try:
@@ -547,6 +554,7 @@ class ControllerNode(Node):
                 ("refused_enables", str(counters.refused_enables)),
                 ("refused_plans", str(counters.refused_plans + self.rejected_plans)),
                 ("rejected_states", str(self.rejected_states)),
+                ("rejected_wrenches", str(self.rejected_wrenches)),
                 ("faults", str(counters.faults)),
                 ("self_stalls", str(self.self_stalls)),
                 ("last_refusal", counters.last_refusal),

@@ -66,10 +66,10 @@ from qddleg_core.records import HealthStatus
 from qddleg_msgs_py import names, qos
 from qddleg_msgs_py.conversions import (
     MessageError,
+    StateStreamEncoder,
     diagnostics_to_msg,
-    leg_state_to_msg,
     setpoint_trajectory_from_msg,
-    wrench_to_msg,
+    time_to_msg,
 )
 from qddleg_ros.backends import BACKEND_FACTORIES, BACKEND_PARAMETERS, make_backend
 from qddleg_ros.node_support import (
@@ -201,6 +201,7 @@ class LegBridgeNode(Node):
         )
 
         self.published = 0
+        self._encoder = StateStreamEncoder(names.GROUND_FRAME)
         self._periods_s: collections.deque[float] = collections.deque(maxlen=5000)
         self._tick_s: collections.deque[float] = collections.deque(maxlen=5000)
         self._priority = int(values["realtime_priority"])
@@ -240,10 +241,11 @@ class LegBridgeNode(Node):
     def _publish_state(self) -> None:
         state, wrench = self._backend.read()
         self._scheduler.observe((float(state.position[1]), float(state.position[2])))
-        state_msg = leg_state_to_msg(state)
-        self._state_pub.publish(state_msg)
-        self._wrench_pub.publish(wrench_to_msg(wrench))
-        stamp = state_msg.header.stamp  # converted once, reused for /clock and lockstep
+        # serialised here and published as bytes: no message objects at 1 kHz, nothing for
+        # the middleware to convert (a quarter of this thread's CPU)
+        self._state_pub.publish(self._encoder.state(state))
+        self._wrench_pub.publish(self._encoder.wrench(wrench))
+        stamp = time_to_msg(float(state.stamp_s))  # converted once: /clock and lockstep
         if self._clock_pub is not None:
             self._clock_pub.publish(Clock(clock=stamp))
         self._published_ns = _stamp_ns(stamp)

@@ -304,3 +304,78 @@ def test_heartbeat_carries_the_newest_processed_stamp():
     assert (default.stamp.sec, default.stamp.nanosec, default.frame_id) == (3, 500_000_000, "")
     carry = heartbeat_to_msg(2.9999999999)  # rounds to the next second, not nanosec = 1e9
     assert (carry.stamp.sec, carry.stamp.nanosec) == (3, 0)
+
+
+# --- the bridge's byte-level publishing and the controller's byte-level reading ---------------
+
+
+def test_state_stream_encoder_bytes_are_the_messages_rclpy_reads():
+    """The CDR bytes the bridge publishes decode, with rclpy's own deserialiser, to the
+    messages leg_state_to_msg / wrench_to_msg build (the recorded bags are read with the
+    independent mcap decoder in the force logger's tests)."""
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    from qddleg_core.records import LegState, WrenchSample
+    from qddleg_msgs_py.conversions import (
+        StateStreamEncoder,
+        leg_state_from_cdr,
+        leg_state_to_msg,
+        vertical_force_from_cdr,
+        wrench_to_msg,
+    )
+
+    encoder = StateStreamEncoder()
+    rng = np.random.default_rng(3)
+    for stamp in (0.0, 1.25, 12345.999999999, 7.0000000004):
+        state = LegState(stamp, rng.normal(size=3), rng.normal(size=3), rng.normal(size=3))
+        data = encoder.state(state)
+        assert deserialize_message(data, JointState) == leg_state_to_msg(state)
+        back = leg_state_from_cdr(data)
+        assert back.stamp_s == pytest.approx(stamp, abs=1e-9)
+        np.testing.assert_array_equal(back.position, state.position)
+        np.testing.assert_array_equal(back.velocity, state.velocity)
+        np.testing.assert_array_equal(back.effort, state.effort)
+        wrench = WrenchSample(stamp, rng.normal(size=3), rng.normal(size=3), "ground")
+        wrench_bytes = encoder.wrench(wrench)
+        assert deserialize_message(wrench_bytes, WrenchStamped) == wrench_to_msg(wrench)
+        assert vertical_force_from_cdr(wrench_bytes) == (
+            pytest.approx(stamp, abs=1e-9), wrench.force[2]
+        )
+    # another frame takes the slow path, same message
+    other = WrenchSample(2.0, np.ones(3), np.zeros(3), "sensor")
+    assert deserialize_message(encoder.wrench(other), WrenchStamped) == wrench_to_msg(other)
+
+
+def test_leg_state_from_cdr_applies_the_contract_of_leg_state_from_msg():
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from qddleg_msgs_py.conversions import leg_state_from_cdr, leg_state_from_msg
+
+    def raw(**fields) -> bytes:
+        msg = JointState(**fields)
+        msg.header.stamp.sec = 3
+        return bytes(serialize_message(msg))
+
+    shuffled = dict(name=["knee", "rail", "hip"], position=[3.0, 1.0, 2.0],
+                    velocity=[6.0, 4.0, 5.0], effort=[9.0, 7.0, 8.0])
+    state = leg_state_from_cdr(raw(**shuffled))
+    reference = leg_state_from_msg(JointState(**shuffled))
+    np.testing.assert_array_equal(state.position, reference.position)
+    np.testing.assert_array_equal(state.effort, [7.0, 8.0, 9.0])
+    no_effort = leg_state_from_cdr(raw(name=["rail", "hip", "knee"], position=[1.0] * 3,
+                                       velocity=[0.0] * 3))
+    np.testing.assert_array_equal(no_effort.effort, [0.0, 0.0, 0.0])
+    for bad, reason in (
+        (dict(name=["rail", "hip"], position=[1.0] * 2, velocity=[0.0] * 2), "lacks joint"),
+        (dict(name=["rail", "hip", "knee"], position=[1.0] * 2, velocity=[0.0] * 3),
+         "position has 2 values"),
+        (dict(name=["rail", "hip", "knee"], position=[1.0, math.nan, 0.0], velocity=[0.0] * 3),
+         "non-finite"),
+    ):
+        with pytest.raises(MessageError, match=reason):
+            leg_state_from_cdr(raw(**bad))
+    with pytest.raises(MessageError):
+        leg_state_from_cdr(b"\x00\x01\x00\x00\x01")  # truncated

@@ -21,6 +21,7 @@ data.
 
 from __future__ import annotations
 
+import collections
 import errno
 import os
 import queue
@@ -113,6 +114,8 @@ def check_writable(directory: Path) -> None:
 
 
 _STOP = object()
+WRITER_PERIOD_S = 0.01
+"""The writer thread drains the queue this often (batches instead of a wake-up per message)."""
 
 
 class BagRecorder:
@@ -172,7 +175,10 @@ class BagRecorder:
         self.flush_period_s = flush_period_s
         self.stats = RecorderStats()
         self.path: Path | None = None
-        self._queue: queue.Queue[Any] = queue.Queue(maxsize=self.queue_depth)
+        # A deque between the callers and the writer thread: appending is one atomic call (no
+        # lock, no wake-up per message); the writer drains it every WRITER_PERIOD_S.
+        self._queue: collections.deque[Any] = collections.deque()
+        self._wake = threading.Event()
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
         self._topics: dict[str, TopicSpec] = {}
@@ -232,7 +238,8 @@ class BagRecorder:
         self._failed.clear()
         self._file_metadata = []
         self._split_index = 0
-        self._queue = queue.Queue(maxsize=self.queue_depth)
+        self._queue = collections.deque()
+        self._wake.clear()
         opened: queue.Queue[BaseException | None] = queue.Queue()
         self._thread = threading.Thread(
             target=self._run, args=(opened,), name="qddleg-bag-writer", daemon=True
@@ -246,7 +253,7 @@ class BagRecorder:
         with self._lock:
             topics = list(self._topics.values())
         for spec in topics:
-            self._queue.put(("topic", spec))
+            self._queue.append(("topic", spec))
         return path
 
     def add_topic(self, spec: TopicSpec) -> None:
@@ -259,7 +266,7 @@ class BagRecorder:
                 return
             self._topics[spec.topic] = spec
         if self.recording:
-            self._queue.put(("topic", spec))
+            self._queue.append(("topic", spec))
 
     def topics(self) -> dict[str, TopicSpec]:
         """The declared topics."""
@@ -271,16 +278,15 @@ class BagRecorder:
         if not self.recording:
             return False
         self.stats.messages_received += 1
-        try:
-            self._queue.put_nowait(("msg", topic, int(timestamp_ns), data))
-        except queue.Full:
+        if len(self._queue) >= self.queue_depth:
             self.stats.dropped_queue_full += 1
             return False
+        self._queue.append(("msg", topic, int(timestamp_ns), data))
         return True
 
     def queue_fill(self) -> int:
         """Messages waiting for the writer thread."""
-        return self._queue.qsize()
+        return len(self._queue)
 
     def stop(self, timeout_s: float = 30.0) -> Path | None:
         """Write what is queued, close the file, write ``metadata.yaml``; returns the folder.
@@ -291,7 +297,8 @@ class BagRecorder:
         thread, self._thread = self._thread, None
         if thread is None:
             return None
-        self._queue.put(_STOP)
+        self._queue.append(_STOP)
+        self._wake.set()
         thread.join(timeout_s)
         if thread.is_alive():
             raise RecordingError(f"bag writer did not finish within {timeout_s} s")
@@ -311,14 +318,11 @@ class BagRecorder:
         self._last_flush = time.monotonic()
         while True:
             try:
-                item = self._queue.get(timeout=self.flush_period_s / 2)
-            except queue.Empty:
-                item = None
-            try:
-                if item is _STOP:
-                    self._close_split(final=True)
-                    return
-                if item is not None:
+                while self._queue:
+                    item = self._queue.popleft()
+                    if item is _STOP:
+                        self._close_split(final=True)
+                        return
                     self._handle(item)
                 if time.monotonic() - self._last_flush >= self.flush_period_s:
                     self._flush()
@@ -326,6 +330,7 @@ class BagRecorder:
                 self._fail(error)
                 self._drain_after_failure()
                 return
+            self._wake.wait(min(WRITER_PERIOD_S, self.flush_period_s / 2))
 
     def _handle(self, item: tuple[Any, ...]) -> None:
         if item[0] == "topic":
@@ -438,8 +443,8 @@ class BagRecorder:
     def _drain_after_failure(self) -> None:
         while True:
             try:
-                item = self._queue.get_nowait()
-            except queue.Empty:
+                item = self._queue.popleft()
+            except IndexError:
                 return
             if isinstance(item, tuple) and item[0] == "msg":
                 self.stats.dropped_by_writer += 1
