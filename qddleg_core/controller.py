@@ -134,6 +134,9 @@ class ControllerConfig:
         trajectory_sample_s: Point spacing of the sampled moves (the bridge interpolates).
         stand_velocity_tolerance_rad_s: Joint speeds below which the leg counts as still.
         stand_position_tolerance_rad: Distance from the stand pose that still counts as standing.
+        stand_foot_offset_tolerance_m: Enabling with the foot within this of its stand position
+            stands up with the foot rolling where it is; farther (after a fall), in joint space
+            to the nominal stand pose.
         enable_velocity_tolerance_rad_s: Joint speeds above which enabling is refused.
         enable_rail_speed_tolerance_m_s: Carriage speed above which enabling is refused.
         rail_is_measured: The rail position is measured (simulation): a foot at the ground by
@@ -169,6 +172,7 @@ class ControllerConfig:
     trajectory_sample_s: float = 0.01
     stand_velocity_tolerance_rad_s: float = 0.2
     stand_position_tolerance_rad: float = 0.1
+    stand_foot_offset_tolerance_m: float = 0.03
     enable_velocity_tolerance_rad_s: float = 5.0
     enable_rail_speed_tolerance_m_s: float = 0.5
     rail_is_measured: bool = True
@@ -198,6 +202,7 @@ class ControllerConfig:
             "trajectory_sample_s",
             "stand_velocity_tolerance_rad_s",
             "stand_position_tolerance_rad",
+            "stand_foot_offset_tolerance_m",
             "enable_velocity_tolerance_rad_s",
             "enable_rail_speed_tolerance_m_s",
             "max_flight_time_s",
@@ -458,6 +463,7 @@ class JumpController:
             [leg.hip_limits.velocity_max_rad_s, leg.knee_limits.velocity_max_rad_s]
         )
         self._stand_target = self.stand_pose.copy()
+        self._reanchor = False
         self._pending: list[Transition] = []
         self._pending_enable: bool | None = None
         self._pending_jump = False
@@ -616,12 +622,19 @@ class JumpController:
 
         Returns the damping trajectory to send (None if already disabled or damping).
         """
-        if self.phase in (Phase.DISABLED, Phase.DAMPING):
+        if not self._fault(reason, stamp_s):
             return None
+        return self._take_outgoing()
+
+    def _fault(self, reason: str, stamp_s: float) -> bool:
+        """Damping from inside a step (its result carries the trajectory); False if already
+        disabled or damping."""
+        if self.phase in (Phase.DISABLED, Phase.DAMPING):
+            return False
         self.counters.faults += 1
         self._pending_jump = False
         self._set_phase(Phase.DAMPING, stamp_s, reason)
-        return self._take_outgoing()
+        return True
 
     def is_standing(self) -> bool:
         """Whether the leg holds the stand pose, still (a jump may start)."""
@@ -659,7 +672,7 @@ class JumpController:
             qd = np.abs(np.asarray(state.velocity[1:3], dtype=float))
             k = int(np.argmax(qd - self._speed_max))
             if qd[k] > self._speed_max[k]:
-                self.fault(f"{ACTUATED[k]} speed {qd[k]:.1f} rad/s beyond its limit", now)
+                self._fault(f"{ACTUATED[k]} speed {qd[k]:.1f} rad/s beyond its limit", now)
         self._advance_phase(state)
         reference = self._player.setpoint_at(now)
         effort = None
@@ -883,6 +896,10 @@ class JumpController:
         except ValueError:
             return None
 
+    def _foot_x_m(self, q: FloatArray) -> float:
+        x, _ = foot_position(q[0], q[1], self.leg.thigh.length_m, self.leg.shank.length_m)
+        return float(x)
+
     def _rolling_pose(self, anchor: FloatArray, height_m: float) -> FloatArray | None:
         """Joint angles at hip height ``height_m`` with the round foot rolled, without
         slipping, from where it stands at the pose ``anchor``.
@@ -912,8 +929,17 @@ class JumpController:
 
     def _stand_up(self, q: FloatArray) -> SetpointTrajectory:
         """The move from ``q`` to the stand height, the foot kept where it stands."""
+        offset = self._foot_x_m(q) - self.leg.foot_offset_x_m
         target = self._rolling_pose(q, self.leg.stand_height_m)
-        self._stand_target = target if target is not None else self.stand_pose.copy()
+        if target is None or abs(offset) > self.config.stand_foot_offset_tolerance_m:
+            # the foot lies far from its stand position (a collapse, a fall): stand up to the
+            # nominal pose in joint space (the foot slides back under the hip); once still,
+            # the hold is re-anchored where the foot ended (no lateral force left)
+            self._stand_target = self.stand_pose.copy()
+            self._reanchor = True
+            return self._move(q, self._stand_target)
+        self._reanchor = False
+        self._stand_target = target
         return self._ground_move(q, self.leg.stand_height_m, self._stand_target)
 
     def _ground_move(
@@ -950,6 +976,8 @@ class JumpController:
                 qd = np.linalg.solve(rolling, np.array([0.0, -float(z_dot[0])]))
             except np.linalg.LinAlgError:
                 return self._move(start, goal)
+            if float(np.max(np.abs(qd))) > 2.0 * config.move_speed_rad_s:
+                return self._move(start, goal)  # near a singular pose: no fast references
             positions.append(q)
             velocities.append(qd)
             torque = self._standing_torque(q[None])[0]
@@ -1005,6 +1033,17 @@ class JumpController:
     def _advance_phase(self, state: LegState) -> None:
         now = float(state.stamp_s)
         config = self.config
+        if self.phase == Phase.IDLE and self._reanchor and now >= self._player.end_s:
+            qd = np.asarray(state.velocity[1:3], dtype=float)
+            if float(np.max(np.abs(qd))) <= config.stand_velocity_tolerance_rad_s:
+                q = np.asarray(state.position[1:3], dtype=float)
+                target = self._rolling_pose(q, self.leg.stand_height_m)
+                self._reanchor = False
+                if target is not None:
+                    self._stand_target = target
+                    self._schedule(
+                        self._ground_move(q, self.leg.stand_height_m, target), now, True
+                    )
         if self.phase == Phase.CROUCH:
             if now >= self._push_start_s:
                 self._set_phase(Phase.PUSH_OFF, now, "crouched at the plan's start pose")
@@ -1016,7 +1055,7 @@ class JumpController:
         elif self.phase == Phase.FLIGHT:
             elapsed = now - self._phase_start_s
             if elapsed > config.max_flight_time_s:
-                self.fault(f"no touch-down within {config.max_flight_time_s} s", now)
+                self._fault(f"no touch-down within {config.max_flight_time_s} s", now)
             elif elapsed >= config.min_flight_time_s and self.foot_in_contact(state):
                 q = np.asarray(state.position[1:3], dtype=float)
                 target = self._rolling_pose(q, self.leg.stand_height_m)

@@ -369,8 +369,13 @@ def test_requests_and_refusals(leg, plan):
     controller.enable(True)
     controller.step(plant.state())
     plant.qd = np.array([0.0, 61.0])
-    assert controller.step(plant.state()).phase == Phase.DAMPING
+    result = controller.step(plant.state())
+    assert result.phase == Phase.DAMPING
     assert "knee speed" in controller.last_reason
+    # the fault's damping goes out with the step that found it
+    assert result.trajectory is not None
+    np.testing.assert_allclose(result.trajectory.kp_nm_per_rad, 0.0)
+    np.testing.assert_allclose(result.trajectory.kd_nm_s_per_rad[0], [0.05, 0.05])
     plant.qd = np.zeros(2)
     controller.enable(False)
     result = controller.step(plant.state())
@@ -649,3 +654,36 @@ def test_stand_and_crouch_keep_the_ground_force_inside_the_friction_cone(name):
     assert len(loaded) > 500
     ratio = np.abs(loaded[:, 0]) / loaded[:, 1]
     assert np.max(ratio) <= 0.2, f"worst |Fx|/Fz {np.max(ratio):.3f}"
+
+
+def test_a_leg_fallen_with_the_foot_far_ahead_stands_up_and_holds_without_lateral_force(
+    stand_leg,
+):
+    """After a fall (the foot 16 cm ahead of the hip, carriage on the ground) enabling stands
+    the leg up in joint space and then re-anchors the hold where the foot ended."""
+    pytest.importorskip("pybullet")
+    from qddleg_core.simulation.pybullet_backend import PybulletBackend
+    from qddleg_core.simulation.stand import SimulatedStand
+
+    leg = stand_leg
+    controller = JumpController(leg, ControllerConfig())
+    scheduler = SetpointScheduler()
+    with SimulatedStand(leg) as stand:
+        stand.reset((0.0, -0.817, 1.634))
+        backend = PybulletBackend(stand)
+        for k in range(4000):
+            state, wrench = backend.read()
+            controller.add_wrench(wrench)
+            if controller.phase == Phase.DISABLED and k > 200:
+                controller.enable(True)
+            result = controller.step(state)
+            assert result.phase != Phase.DAMPING, controller.last_reason
+            if result.trajectory is not None:
+                scheduler.submit(result.trajectory, state.stamp_s, state.stamp_s)
+            scheduler.heartbeat(state.stamp_s)
+            scheduler.update(state.stamp_s, state.stamp_s)
+            backend.advance(DT_S, scheduler)
+        state, wrench = backend.read()
+    assert controller.is_standing()
+    assert state.position[0] == pytest.approx(leg.stand_height_m, abs=0.005)
+    assert abs(wrench.force[0]) <= 0.2 * wrench.force[2]

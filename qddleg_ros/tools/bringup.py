@@ -152,27 +152,55 @@ class ProcessSet:
         self._log: IO[str] | None = open(log_path, "a", encoding="utf-8") if log_path else None  # noqa: SIM115
         self._lock = threading.Lock()
         self.lines: list[str] = []
+        self.all_pids: list[int] = []
+        self.killed: set[str] = set()
+        """Every process started, restarts included (all must be gone after :meth:`stop`)."""
 
     def start(self) -> None:
         """Start every node in its own process group."""
+        for spec in self.specs:
+            self._launch(spec)
+
+    def _launch(self, spec: NodeSpec) -> None:
         env = apply_local_ros_environment(dict(os.environ))
         env["PYTHONUNBUFFERED"] = "1"
-        width = max(len(spec.name) for spec in self.specs)
-        for spec in self.specs:
-            process = subprocess.Popen(
-                spec.argv(),
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                env=env,
-                cwd=self.cwd,
-                start_new_session=True,
-            )
-            self.processes[spec.name] = process
-            thread = threading.Thread(
-                target=self._pump, args=(f"[{spec.name:<{width}}] ", process), daemon=True
-            )
-            thread.start()
-            self._threads.append(thread)
+        width = max(len(s.name) for s in self.specs)
+        process = subprocess.Popen(
+            spec.argv(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            env=env,
+            cwd=self.cwd,
+            start_new_session=True,
+        )
+        self.processes[spec.name] = process
+        self.all_pids.append(process.pid)
+        thread = threading.Thread(
+            target=self._pump, args=(f"[{spec.name:<{width}}] ", process), daemon=True
+        )
+        thread.start()
+        self._threads.append(thread)
+
+    def kill(self, name: str, sig: int = signal.SIGKILL, timeout_s: float = 10.0) -> int | None:
+        """Send ``sig`` to one node's process group (fault injection); with SIGKILL wait for it
+        and return its exit code."""
+        process = self.processes[name]
+        self.killed.add(name)
+        try:
+            os.killpg(process.pid, sig)
+        except ProcessLookupError:
+            pass
+        if sig == signal.SIGKILL:
+            return process.wait(timeout_s)
+        return None
+
+    def restart(self, name: str) -> None:
+        """Start the node ``name`` again (after it exited or was killed)."""
+        process = self.processes[name]
+        if process.poll() is None:
+            raise RuntimeError(f"{name} is still running")
+        self.killed.discard(name)
+        self._launch(next(spec for spec in self.specs if spec.name == name))
 
     def _pump(self, prefix: str, process: subprocess.Popen[bytes]) -> None:
         assert process.stdout is not None
@@ -187,8 +215,12 @@ class ProcessSet:
                     self._log.flush()
 
     def exited(self) -> dict[str, int]:
-        """Nodes that have exited, with their return codes."""
-        return {name: p.returncode for name, p in self.processes.items() if p.poll() is not None}
+        """Nodes that have exited unexpectedly (not by :meth:`kill`), with their return codes."""
+        return {
+            name: p.returncode
+            for name, p in self.processes.items()
+            if p.poll() is not None and name not in self.killed
+        }
 
     def signal_all(self, sig: int) -> None:
         """Send ``sig`` to every running node's process group."""

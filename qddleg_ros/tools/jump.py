@@ -180,9 +180,18 @@ class Monitor:
             return dict(self.controller[-1]) if self.controller else {}
 
     def call(
-        self, service: str, kind: str = "trigger", data: bool = True, timeout_s: float = 60.0
+        self,
+        service: str,
+        kind: str = "trigger",
+        data: bool = True,
+        timeout_s: float = 60.0,
+        resend_s: float | None = None,
     ) -> Any:
-        """Call a Trigger or SetBool service; returns the response."""
+        """Call a Trigger or SetBool service; returns the response.
+
+        With ``resend_s`` an idempotent request is sent again while unanswered that long: a
+        request sent while a restarted server's discovery was stale is lost, not queued.
+        """
         from std_srvs.srv import SetBool, Trigger
 
         srv = Trigger if kind == "trigger" else SetBool
@@ -193,13 +202,20 @@ class Monitor:
             request = srv.Request()
             if kind != "trigger":
                 request.data = data
-            future = client.call_async(request)
-            deadline = time.monotonic() + timeout_s
-            while not future.done():
-                if time.monotonic() > deadline:
+            futures = [client.call_async(request)]
+            sent = time.monotonic()
+            deadline = sent + timeout_s
+            while not any(future.done() for future in futures):
+                now = time.monotonic()
+                if now > deadline:
                     raise JumpError(f"service {service} did not answer within {timeout_s} s")
+                if resend_s is not None and now - sent > resend_s:
+                    futures.append(client.call_async(request))
+                    sent = now
                 time.sleep(0.01)
-            return future.result()
+            time.sleep(0.05)  # a duplicate's answer may be on its way: prefer a success
+            answers = [future.result() for future in futures if future.done()]
+            return next((a for a in answers if getattr(a, "success", False)), answers[0])
         finally:
             self.node.destroy_client(client)
 
@@ -507,7 +523,9 @@ def wait_for_stand(monitor: Monitor, processes: ProcessSet, timeout_s: float) ->
         # leg is
         stuck = phase in ("idle", "stand") and time.monotonic() - asked > STAND_RETRY_S
         if fresh and (phase in ("disabled", "damping") or stuck):
-            reply = monitor.call(names.ENABLE_SERVICE, kind="setbool", data=True, timeout_s=10.0)
+            reply = monitor.call(
+                names.ENABLE_SERVICE, kind="setbool", data=True, timeout_s=10.0, resend_s=2.0
+            )
             note = f"enable: {reply.message}"
             seen = monitor.controller_count()
             asked = time.monotonic()
@@ -525,7 +543,7 @@ def request_jump(monitor: Monitor, processes: ProcessSet, timeout_s: float) -> s
 
     deadline = time.monotonic() + timeout_s
     while True:
-        reply = monitor.call(names.JUMP_SERVICE)
+        reply = monitor.call(names.JUMP_SERVICE, resend_s=5.0)
         if reply.success:
             return str(reply.message)
         if "not standing" not in reply.message or time.monotonic() > deadline:
@@ -557,7 +575,7 @@ def jump_once(
     jumps_before = int(monitor.last_controller().get("jumps", 0))
     with monitor.lock:
         monitor.plan = None
-    reply = monitor.call(names.OPTIMISE_SERVICE, timeout_s=120.0)
+    reply = monitor.call(names.OPTIMISE_SERVICE, timeout_s=120.0, resend_s=10.0)
     if not reply.success:
         raise JumpError(f"optimisation failed: {reply.message}")
     planned = json.loads(reply.message)
