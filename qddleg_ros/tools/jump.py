@@ -63,7 +63,7 @@ class Monitor:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import WrenchStamped
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.experimental import EventsExecutor
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
         from trajectory_msgs.msg import JointTrajectory
@@ -81,11 +81,13 @@ class Monitor:
         self.plan: JumpPlan | None = None
         self.bridge_status: dict[str, str] = {}
         self.scheduled: list[SetpointTrajectory] = []
+        # raw bytes read with the CDR readers and the EventsExecutor: the monitor must keep up
+        # with 2 kHz of streams on a loaded machine (message objects cost it a core's third)
         self.node.create_subscription(
-            JointState, names.JOINT_STATES_TOPIC, self._on_state, qos.RECORDER_QOS
+            JointState, names.JOINT_STATES_TOPIC, self._on_state, qos.RECORDER_QOS, raw=True
         )
         self.node.create_subscription(
-            WrenchStamped, names.WRENCH_TOPIC, self._on_wrench, qos.RECORDER_QOS
+            WrenchStamped, names.WRENCH_TOPIC, self._on_wrench, qos.RECORDER_QOS, raw=True
         )
         self.node.create_subscription(
             String, names.CONTROLLER_STATE_TOPIC, self._on_controller, qos.STATUS_QOS
@@ -99,7 +101,7 @@ class Monitor:
         self.node.create_subscription(
             JointTrajectory, names.JOINT_TRAJECTORY_TOPIC, self._on_trajectory, qos.RECORDER_QOS
         )
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
@@ -112,15 +114,27 @@ class Monitor:
                 if not self.context.ok():
                     return
 
-    def _on_state(self, msg: Any) -> None:
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        with self.lock:
-            self.states.append((stamp, list(msg.position), list(msg.velocity), list(msg.effort)))
+    def _on_state(self, data: bytes) -> None:
+        from qddleg_msgs_py.conversions import MessageError, leg_state_from_cdr
 
-    def _on_wrench(self, msg: Any) -> None:
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        try:
+            state = leg_state_from_cdr(data)
+        except MessageError:
+            return
+        entry = (state.stamp_s, state.position.tolist(), state.velocity.tolist(),
+                 state.effort.tolist())
         with self.lock:
-            self.wrenches.append((stamp, msg.wrench.force.x, msg.wrench.force.z))
+            self.states.append(entry)
+
+    def _on_wrench(self, data: bytes) -> None:
+        from qddleg_core.recording.cdr import wrench_stamped_fields
+
+        fields = wrench_stamped_fields(data)
+        if fields is None:
+            return
+        stamp, (fx, _, fz, _, _, _) = fields
+        with self.lock:
+            self.wrenches.append((stamp, fx, fz))
 
     def _on_controller(self, msg: Any) -> None:
         try:
