@@ -81,6 +81,7 @@ class SetpointScheduler:
         self.max_late_s = 0.0
         self.last_rejection = ""
         self.max_gap_s = 0.0
+        self.max_gap_at_mono_s = math.nan
         self._gaps_s: collections.deque[float] = collections.deque(maxlen=5000)
         self._active: TrajectoryPlayer | None = None
         self._pending: tuple[SetpointTrajectory, float] | None = None
@@ -105,7 +106,9 @@ class SetpointScheduler:
         if self._message_mono_s is not None:
             gap = monotonic_s - self._message_mono_s
             self._gaps_s.append(gap)
-            self.max_gap_s = max(self.max_gap_s, gap)
+            if gap > self.max_gap_s:
+                self.max_gap_s = gap
+                self.max_gap_at_mono_s = monotonic_s
         self._message_mono_s = monotonic_s
 
     def heartbeat(self, monotonic_s: float) -> None:

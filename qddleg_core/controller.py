@@ -147,7 +147,9 @@ class ControllerConfig:
         contact_off_n: Contact detector: force below which the foot is unloaded (N).
         contact_samples: Contact detector: consecutive samples a change needs.
         touchdown_clearance_m: Kinematic contact (no wrench): foot height below this.
-        min_flight_time_s: Touch-down is not looked for earlier in flight.
+        min_flight_time_s: Touch-down is not looked for earlier after the take-off.
+        take_off_timeout_s: No take-off seen this long after the plan's end: the jump did not
+            leave the ground (landing phase, then stand).
         max_flight_time_s: Flight longer than this is a fault (damping).
         plan_torque_tolerance: Relative tolerance of the plan's torques against the envelope.
         plan_speed_tolerance: Relative tolerance of the plan's speeds against the limits.
@@ -181,6 +183,7 @@ class ControllerConfig:
     contact_samples: int = ContactConfig.contact_samples
     touchdown_clearance_m: float = 0.003
     min_flight_time_s: float = 0.05
+    take_off_timeout_s: float = 0.3
     max_flight_time_s: float = 3.0
     plan_torque_tolerance: float = 0.005
     plan_speed_tolerance: float = 0.005
@@ -206,6 +209,7 @@ class ControllerConfig:
             "enable_velocity_tolerance_rad_s",
             "enable_rail_speed_tolerance_m_s",
             "max_flight_time_s",
+            "take_off_timeout_s",
             "wrench_timeout_s",
         ):
             value = float(getattr(self, name))
@@ -472,6 +476,7 @@ class JumpController:
         self._player = TrajectoryPlayer(SetpointTrajectory.zero_torque(), 0.0)
         self._phase_start_s = 0.0
         self._push_start_s = math.inf
+        self._take_off_s: float | None = None
         self._still_since_s: float | None = None
         self._last_state: LegState | None = None
         self._wrench_stamp_s = -math.inf
@@ -745,6 +750,7 @@ class JumpController:
                 trajectory, push_offset = self._jump_trajectory(self.plan)
                 self._schedule(trajectory, start, on_receipt=False)
                 self._push_start_s = start + push_offset
+                self._take_off_s = None
                 self._set_phase(Phase.CROUCH, now, "jump requested")
 
     # --- trajectories -------------------------------------------------------------------
@@ -835,6 +841,12 @@ class JumpController:
         push_offset = crouch.duration_s + settle_s
         whole = crouch.then(push, settle_s).then(retract_tail, first_sample_s)
         return whole, push_offset
+
+    def _land(self, state: LegState, reason: str) -> None:
+        q = np.asarray(state.position[1:3], dtype=float)
+        target = self._rolling_pose(q, self.leg.stand_height_m)
+        self._stand_target = target if target is not None else self.stand_pose.copy()
+        self._set_phase(Phase.LANDING, float(state.stamp_s), reason)
 
     def _rolling_plan(
         self, push: SetpointTrajectory, plan: JumpPlan, anchor: FloatArray
@@ -1053,14 +1065,19 @@ class JumpController:
             if now >= end:
                 self._set_phase(Phase.FLIGHT, end, "take-off: the plan's end reached")
         elif self.phase == Phase.FLIGHT:
-            elapsed = now - self._phase_start_s
-            if elapsed > config.max_flight_time_s:
+            # A touch-down needs a take-off first: the foot seen off the ground. The bridge
+            # may run the push-off later than planned (a trajectory that arrived late starts
+            # late, whole), so the foot can still be pushing when the plan's clock says flight.
+            in_contact = self.foot_in_contact(state)
+            if self._take_off_s is None and not in_contact:
+                self._take_off_s = now
+            if now - self._phase_start_s > config.max_flight_time_s:
                 self._fault(f"no touch-down within {config.max_flight_time_s} s", now)
-            elif elapsed >= config.min_flight_time_s and self.foot_in_contact(state):
-                q = np.asarray(state.position[1:3], dtype=float)
-                target = self._rolling_pose(q, self.leg.stand_height_m)
-                self._stand_target = target if target is not None else self.stand_pose.copy()
-                self._set_phase(Phase.LANDING, now, "touch-down: the foot is on the ground")
+            elif self._take_off_s is None:
+                if now - self._phase_start_s > config.take_off_timeout_s:
+                    self._land(state, "no take-off: the foot stayed on the ground")
+            elif now - self._take_off_s >= config.min_flight_time_s and in_contact:
+                self._land(state, "touch-down: the foot is on the ground")
         elif self.phase == Phase.LANDING:
             still = bool(
                 np.max(np.abs(state.velocity[1:3])) <= config.stand_velocity_tolerance_rad_s

@@ -427,6 +427,8 @@ class LegBridgeNode(Node):
                 ("heartbeats", str(counters["heartbeats"])),
                 ("controller_gap_p99_ms", ms(scheduler.gap_percentile_s(0.99))),
                 ("controller_gap_max_ms", ms(scheduler.max_gap_s)),
+                ("controller_gap_max_ago_s",
+                 f"{monotonic_s() - scheduler.max_gap_at_mono_s:.3f}"),
                 ("controller_silent_ms", ms(scheduler.silent_s(monotonic_s()))),
                 ("last_rejection", scheduler.last_rejection),
             ),

@@ -687,3 +687,31 @@ def test_a_leg_fallen_with_the_foot_far_ahead_stands_up_and_holds_without_latera
     assert controller.is_standing()
     assert state.position[0] == pytest.approx(leg.stand_height_m, abs=0.005)
     assert abs(wrench.force[0]) <= 0.2 * wrench.force[2]
+
+
+def test_a_jump_trajectory_that_arrives_late_runs_whole_and_the_supervisor_waits_for_it(
+    leg, plan
+):
+    """The jump trajectory delivered 180 ms after it was sent (80 ms after its start stamp):
+    the bridge starts it late but whole, and the supervisor, whose plan clock then runs ahead,
+    waits for the take-off it sees before it looks for a touch-down: same apex, no cut
+    push-off."""
+    reference = start(leg, plan)
+    reference.run(3.6)
+    undelayed = float(np.max(reference.log["z"]))
+    loop = start(leg, plan)
+    sent_jump = {"t": None}
+
+    def delay(t: float) -> float:
+        if sent_jump["t"] is None and loop.controller.phase == Phase.CROUCH:
+            sent_jump["t"] = t
+        return 0.18 if sent_jump["t"] == t else 0.0
+
+    loop.delay = delay
+    loop.run(3.6)
+    assert loop.scheduler.late == 1
+    assert loop.scheduler.max_late_s == pytest.approx(0.08, abs=2e-3)
+    assert float(np.max(loop.log["z"])) == pytest.approx(undelayed, rel=1e-3)
+    assert loop.controller.phase == Phase.STAND
+    reasons = [t.reason for t in loop.controller.transitions]
+    assert "touch-down: the foot is on the ground" in reasons

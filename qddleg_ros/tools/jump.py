@@ -103,11 +103,12 @@ class Monitor:
         )
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
+        self._spinning = True
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
     def _spin(self) -> None:
-        while self.context.ok():
+        while self._spinning and self.context.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.05)
             except Exception:  # noqa: BLE001 - shutdown races
@@ -278,10 +279,13 @@ class Monitor:
         raise JumpError(f"timed out after {timeout_s} s waiting for {what}")
 
     def close(self) -> None:
+        """Stop spinning first, then tear down (the executor must not run on a destroyed
+        node)."""
+        self._spinning = False
+        self._thread.join(timeout=2.0)
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
         self._rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=2.0)
 
 
 def admissible_box(
