@@ -1,6 +1,9 @@
-"""Force-logger throughput: 1 kHz JointState + 1 kHz WrenchStamped + 1 kHz commands.
+"""Force-logger throughput: 1 kHz JointState + WrenchStamped + heartbeats, 10 Hz trajectories.
 
-A sender process publishes the three streams for ``--duration`` seconds (default 60) to a
+The streams of the recorded contract at their worst: joint states and wrenches at 1 kHz as the
+bridge publishes them, controller heartbeats at 1 kHz (lockstep: one per state; 50 Hz in
+realtime) and a 20-point JointTrajectory with gain channels at 10 Hz (far more than a
+controller sends). A sender process publishes them for ``--duration`` seconds (default 60) to a
 ``force_logger`` process; the benchmark then stops the logger with SIGTERM and counts what the
 bag holds. Prints messages sent vs recorded per topic, the logger's CPU share (of one core)
 and the bag's bytes per second.
@@ -21,18 +24,25 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-TOPICS = ("/joint_states", "/qddleg/wrench", "/qddleg/joint_command")
+TOPICS = ("/joint_states", "/qddleg/wrench", "/qddleg/controller_heartbeat",
+          "/qddleg/joint_trajectory")
+TRAJECTORY_EVERY = 100
+"""One trajectory per this many states (10 Hz at 1 kHz)."""
 
 
 def sender(duration_s: float, rate_hz: float, depth: int = 0) -> int:
-    """Publish the three streams at ``rate_hz`` each; print the counts sent."""
+    """Publish the streams (trajectories every :data:`TRAJECTORY_EVERY` states); print the
+    counts sent."""
     import rclpy
     from geometry_msgs.msg import WrenchStamped
     from rclpy.duration import Duration
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import Header
+    from trajectory_msgs.msg import JointTrajectory
 
-    from qddleg_msgs_py import qos
+    from qddleg_core.trajectory import SetpointTrajectory
+    from qddleg_msgs_py import conversions, qos
 
     rclpy.init()
     node = rclpy.create_node("bench_force_logger_sender")
@@ -44,9 +54,16 @@ def sender(duration_s: float, rate_hz: float, depth: int = 0) -> int:
     pubs = {
         "/joint_states": node.create_publisher(JointState, "/joint_states", state_qos),
         "/qddleg/wrench": node.create_publisher(WrenchStamped, "/qddleg/wrench", state_qos),
-        "/qddleg/joint_command": node.create_publisher(
-            JointState, "/qddleg/joint_command", command_qos),
+        "/qddleg/controller_heartbeat": node.create_publisher(
+            Header, "/qddleg/controller_heartbeat", command_qos),
+        "/qddleg/joint_trajectory": node.create_publisher(
+            JointTrajectory, "/qddleg/joint_trajectory", command_qos),
     }
+    times = [0.002 * i for i in range(20)]
+    trajectory = conversions.setpoint_trajectory_to_msg(SetpointTrajectory.from_points(
+        times, [(0.3, 1.2 + t) for t in times], [(0.0, 1.0)] * 20, [(0.5, -0.7)] * 20,
+        (30.0, 30.0), (0.5, 0.5),
+    ))
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and not all(
         p.get_subscription_count() for p in pubs.values()
@@ -74,14 +91,16 @@ def sender(duration_s: float, rate_hz: float, depth: int = 0) -> int:
         wrench.header.stamp = stamp
         wrench.header.frame_id = "ground"
         wrench.wrench.force.z = 6.5
-        command = JointState(name=["hip", "knee"], position=[0.3, 1.2], velocity=[0.0, 0.0],
-                             effort=[0.5, -0.7])
-        command.header.stamp = stamp
+        heartbeat = Header(stamp=stamp)
         pubs["/joint_states"].publish(state)
         pubs["/qddleg/wrench"].publish(wrench)
-        pubs["/qddleg/joint_command"].publish(command)
-        for topic in TOPICS:
+        pubs["/qddleg/controller_heartbeat"].publish(heartbeat)
+        for topic in TOPICS[:3]:
             sent[topic] += 1
+        if k % TRAJECTORY_EVERY == 0:
+            trajectory.header.stamp = stamp
+            pubs["/qddleg/joint_trajectory"].publish(trajectory)
+            sent["/qddleg/joint_trajectory"] += 1
         k += 1
     elapsed = time.perf_counter() - start
     late_ms = 1e3 * max_late
@@ -114,7 +133,7 @@ def run(duration_s: float, storage: str, rate_hz: float, depth: int = 0) -> dict
     logger = subprocess.Popen(
         [sys.executable, "-m", "qddleg_ros.cli", "force-logger", "--ros-args",
          "-p", f"output_dir:={out_dir}", "-p", f"storage:={storage}",
-         "-p", "topics:=[/joint_states,/qddleg/wrench,/qddleg/joint_command]"],
+         "-p", f"topics:=[{','.join(TOPICS)}]"],
         stdout=log, stderr=subprocess.STDOUT, env=env, cwd=REPO, start_new_session=True,
     )
     try:
@@ -178,19 +197,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sender", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--sender-depth", type=int, default=0,
                         help="writer history depth of the sender (default: contract QoS, "
-                        "100 for states, 10 for commands)")
+                        "1000)")
     args = parser.parse_args([] if argv is None else argv)
     if args.sender:
         return sender(args.duration, args.rate, args.sender_depth)
     figures = run(args.duration, args.storage, args.rate, args.sender_depth)
     print(f"force_logger, {figures['storage']}, {figures['duration_s']:.1f} s of streaming "
-          f"at {args.rate:.0f} Hz per topic, sender history depth "
+          f"at {args.rate:.0f} Hz (trajectories {args.rate / TRAJECTORY_EVERY:g} Hz), sender "
+          "history depth "
           f"{args.sender_depth or 'of the contract QoS'}")
-    print(f"{'topic':<24}{'sent':>10}{'recorded':>10}{'lost':>8}")
+    print(f"{'topic':<30}{'sent':>10}{'recorded':>10}{'lost':>8}")
     sent, recorded = figures["sent"], figures["recorded"]
     assert isinstance(sent, dict) and isinstance(recorded, dict)
     for topic in TOPICS:
-        print(f"{topic:<24}{sent[topic]:>10}{recorded.get(topic, 0):>10}"
+        print(f"{topic:<30}{sent[topic]:>10}{recorded.get(topic, 0):>10}"
               f"{sent[topic] - recorded.get(topic, 0):>8}")
     print(f"logger CPU share: {figures['logger_cpu_pct']:.1f} % of one core")
     print(f"bag size rate:    {figures['bytes_per_s'] / 1e3:.1f} kB/s")

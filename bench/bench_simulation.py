@@ -9,8 +9,9 @@
    publishing period and jitter |period - 1 ms| (p50 / p99 / max) measured by a subscriber in
    this process, from arrival times, and from the header stamps the bridge wrote.
 3. Solver iterations against accuracy and speed (``--iterations``, or ``iterations`` alone): the
-   optimiser's push-off on both legs, open loop (plan torque + the controller's stance PD at
-   1 kHz), energy gained beyond the motors' work over the stance in % of that work (potential
+   optimiser's push-off on both legs, open loop (the plan's trajectory with the controller's
+   stance gains, evaluated every physics step as the bridge does), energy gained beyond the
+   motors' work over the stance in % of that work (potential
    half a step back, as in test/test_simulation.py), the rotors' largest lead over their
    joints, and the bridge pattern's speed.
 """
@@ -34,7 +35,7 @@ from qddleg_core.bridge_logic import SetpointScheduler  # noqa: E402
 from qddleg_core.leg import load_leg_description  # noqa: E402
 from qddleg_core.simulation.pybullet_backend import PybulletBackend  # noqa: E402
 from qddleg_core.simulation.stand import SimulatedStand, StandConfig  # noqa: E402
-from qddleg_core.trajectory import SetpointTrajectory  # noqa: E402
+from qddleg_core.trajectory import SetpointTrajectory, TrajectoryPlayer  # noqa: E402
 
 RATE_HZ = 4000.0
 SIM_SECONDS = 1.0
@@ -173,7 +174,7 @@ def realtime_jitter(duration_s: float = 10.0, priority: int = 0) -> dict[str, np
 
 def push_off_energy_balance(leg_name: str, iterations: int) -> tuple[float, float]:
     """The optimiser's push-off on ``leg_name``: (E* - E*0 - W) / W in %, max rotor lead."""
-    from qddleg_core.controller import ControllerConfig, PlanTrajectory
+    from qddleg_core.controller import ControllerConfig, plan_trajectory
     from qddleg_core.leg import config_path
     from qddleg_core.optimisation.knee_extensor import KneeExtensorConfig, KneeExtensorOptimiser
 
@@ -186,14 +187,14 @@ def push_off_energy_balance(leg_name: str, iterations: int) -> tuple[float, floa
     else:
         leg = load_leg_description(config_path("leg_knee_extensor.yaml"))
         plan = KneeExtensorOptimiser(config).solve(9.7, 37.0)
-    trajectory = PlanTrajectory(plan)
     gains = ControllerConfig()
-    kp, kd = np.array(gains.kp_nm_per_rad), np.array(gains.kd_nm_s_per_rad)
+    setpoints = plan_trajectory(plan, gains.kp_nm_per_rad, gains.kd_nm_s_per_rad)
     with SimulatedStand(leg, StandConfig(physics_rate_hz=RATE_HZ,
                                          solver_iterations=iterations)) as stand:
         p, cid, dt = stand._p, stand.client, stand.dt_s
-        start = trajectory.sample(0.0)
+        start = TrajectoryPlayer(setpoints, 0.0).setpoint_at(0.0)
         stand.reset((float(plan.z_m[0]), *map(float, start.position_rad)))
+        trajectory = TrajectoryPlayer(setpoints, stand.time_s)  # on the stand's clock
         rotors = [stand.joint_index[n] for n in ("hip_rotor", "knee_rotor")
                   if n in stand.joint_index]
 
@@ -203,13 +204,8 @@ def push_off_energy_balance(leg_name: str, iterations: int) -> tuple[float, floa
 
         e0, work, lead = energy(), 0.0, 0.0
         qd = stand.joint_positions_velocities()[1][1:]
-        per_ms = round(1e-3 / dt)
-        for k in range(int(trajectory.duration_s / dt)):
-            if k % per_ms == 0:
-                ref = trajectory.sample(k * dt)
-                stand.set_setpoint(ActuatorSetpoint(ref.position_rad, ref.velocity_rad_s, kp, kd,
-                                                    ref.torque_nm))
-            stand.step(1)
+        for _ in range(int(setpoints.duration_s / dt)):
+            stand.step(1, trajectory)  # the setpoint every physics step, as the bridge does
             qd_now = stand.joint_positions_velocities()[1][1:]
             work += float(stand.applied_torque_nm @ (0.5 * (qd + qd_now))) * dt
             qd = qd_now

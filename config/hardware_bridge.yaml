@@ -8,7 +8,7 @@ hardware_bridge:
     leg_description: leg.yaml      # the realistic stand (config/)
     publish_rate_hz: 1000.0        # /joint_states + /qddleg/wrench
     physics_rate_hz: 4000.0        # unused by the hardware backend (kept for the fake one)
-    timing: realtime               # real hardware runs in real time only
+    timing: realtime               # the only choice: lockstep is refused (a real leg moves on its own)
     lockstep_timeout_s: 1.0
     command_timeout_s: 0.25        # controller silent this long past its trajectories -> damping
     damping_kd: 0.5                # damping gain after a timeout (N m s/rad)
@@ -52,4 +52,6 @@ hardware_bridge:
     netft_tare_on_start: false
     netft_rpy_rad: [0.0, 0.0, 0.0] # sensor axes in the ground frame (upright, x forward)
     netft_origin_m: [0.0, 0.0, 0.0]     # sensor origin in the ground frame
-    contact_force_n: 2.0           # foot counts as on the ground above this vertical force
+    contact_on_n: 2.0              # foot_contact diagnostic: the shared contact detector,
+    contact_off_n: 1.0             # with the controller's thresholds
+    contact_samples: 2

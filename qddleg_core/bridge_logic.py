@@ -43,8 +43,8 @@ class GateConfig:
     """Settings of the command watchdog.
 
     Attributes:
-        command_timeout_s: Controller silence (monotonic s) after the end of its trajectories
-            that counts as a lost controller.
+        command_timeout_s: Controller silence (monotonic s, since its last message) that
+            counts as a lost controller once the end of its trajectories has also passed.
         damping_kd_nm_s_per_rad: Damping gain applied then (N m s / rad).
         damping_duration_s: How long the damping lasts before zero torque (monotonic s).
     """

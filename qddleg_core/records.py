@@ -28,28 +28,6 @@ class LegState:
 
 
 @dataclass(frozen=True, eq=False)
-class JointCommand:
-    """Setpoints for the actuated joints, as sent on ``/qddleg/joint_command``.
-
-    ``effort`` is the feed-forward torque (N m) and is always present; ``position`` and
-    ``velocity`` are the impedance setpoints and may be empty (effort-only command).
-
-    Attributes:
-        stamp_s: Time the command was issued (s, ROS time).
-        names: Joint names, a subset of ``("hip", "knee")``.
-        position: Position setpoints (rad), same length as ``names`` or empty.
-        velocity: Velocity setpoints (rad/s), same length as ``names`` or empty.
-        effort: Feed-forward torques (N m), same length as ``names``.
-    """
-
-    stamp_s: float
-    names: tuple[str, ...]
-    position: FloatArray
-    velocity: FloatArray
-    effort: FloatArray
-
-
-@dataclass(frozen=True, eq=False)
 class WrenchSample:
     """A force/torque measurement (N, N m) in ``frame_id``.
 

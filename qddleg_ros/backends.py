@@ -139,9 +139,13 @@ HARDWARE_PARAMETERS: list[ParameterSpec] = [
                   read_only=True),
     ParameterSpec("netft_origin_m", [0.0, 0.0, 0.0],
                   "sensor origin in the ground frame (m)", -10.0, 10.0, read_only=True),
-    ParameterSpec("contact_force_n", 2.0,
-                  "vertical ground force above which the foot counts as on the ground (N)",
-                  0.0, 1e4, read_only=True),
+    ParameterSpec("contact_on_n", 2.0,
+                  "foot_contact diagnostic: the shared contact detector's on threshold, "
+                  "as the controller's (N)", 0.0, 1e4, read_only=True),
+    ParameterSpec("contact_off_n", 1.0,
+                  "its off threshold (N), below contact_on_n", 0.0, 1e4, read_only=True),
+    ParameterSpec("contact_samples", 2, "consecutive samples a change needs", 1, 1000,
+                  read_only=True),
 ]
 
 BACKEND_PARAMETERS: dict[str, list[ParameterSpec]] = {

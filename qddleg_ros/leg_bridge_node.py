@@ -163,6 +163,11 @@ class LegBridgeNode(Node):
         self._scheduler = SetpointScheduler(gate_config(values))
         self._period_s = 1.0 / float(values["publish_rate_hz"])
         self._timing = str(values["timing"])
+        if kind == "hardware" and self._timing == "lockstep":
+            # A real leg moves on the wall clock: the bridge cannot hold the drives still
+            # while it waits for the controller.
+            raise ValueError("timing lockstep needs a simulated backend (pybullet or fake); "
+                             "the hardware runs on the wall clock: timing realtime")
         try:
             self._backend = make_backend(kind, values, self.leg)
         except (RuntimeError, OSError) as error:  # e.g. no display for the GUI, no CAN device

@@ -25,6 +25,35 @@ LOCAL_ROS_ENVIRONMENT = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
 """Set (unless the user already set them) by every process qddleg starts: Fast DDS's default
 discovery multicasts beyond the machine; a user on a real robot network overrides this."""
 
+PARENT_PID_ENVIRONMENT = "QDDLEG_PARENT_PID"
+"""Set by :class:`qddleg_ros.tools.bringup.ProcessSet` for every node it starts: the node then
+stops (SIGINT, so the force logger closes its bag) when that process dies, even by SIGKILL.
+Without it a killed ``qddleg jump`` or test run left its nodes running in their own sessions,
+burning the two cores the next run needs."""
+
+
+def stop_with_parent(environ: dict[str, str] | None = None) -> bool:
+    """Ask Linux to send SIGINT to this process when its launcher dies (``PR_SET_PDEATHSIG``).
+
+    Does nothing unless :data:`PARENT_PID_ENVIRONMENT` names the parent; if that parent is
+    already gone (it died between fork and here), interrupts at once. Returns whether the
+    death signal is armed.
+    """
+    target = os.environ if environ is None else environ
+    expected = target.get(PARENT_PID_ENVIRONMENT, "")
+    if not expected.isdigit() or not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+    import signal
+
+    pr_set_pdeathsig = 1
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(pr_set_pdeathsig, int(signal.SIGINT), 0, 0, 0) != 0:
+        return False
+    if os.getppid() != int(expected):
+        os.kill(os.getpid(), signal.SIGINT)
+    return True
+
 
 def apply_local_ros_environment(environ: dict[str, str] | None = None) -> dict[str, str]:
     """Apply :data:`LOCAL_ROS_ENVIRONMENT` defaults to ``environ`` (default ``os.environ``)."""
@@ -293,6 +322,7 @@ def run_node(
     except Exception as error:  # noqa: BLE001 - rclpy's RCLError: arguments rcl cannot parse
         print(f"[qddleg] cannot start: {_rcl_message(error)}", file=sys.stderr)
         return 2
+    stop_with_parent()  # after rclpy.init: its SIGINT handler then shuts the node down cleanly
     node = None
     code = 0
     try:

@@ -44,7 +44,7 @@ def test_node_set_overrides_follow_the_options():
 
 
 def _run_set(
-    tmp_path, sig: int, *extra: str, wait_for: tuple[str, ...] = ()
+    tmp_path, sig: int, *extra: str, wait_for: tuple[str, ...] = (), expect_code: int = 0
 ) -> tuple[str, list[int]]:
     log = tmp_path / "bringup.log"
     with open(log, "wb") as stream:
@@ -84,7 +84,7 @@ def _run_set(
             pids = [child.pid for child in children]
             assert len(pids) >= expected, log.read_text(errors="replace")
             process.send_signal(sig)  # to the bringup process only: it must forward
-            assert process.wait(30) == 0
+            assert process.wait(30) == expect_code
         finally:
             if process.poll() is None:
                 process.kill()
@@ -133,3 +133,19 @@ def test_params_files_are_found_from_another_directory(tmp_path, monkeypatch):
     assert argv[argv.index("--params-file") + 1] == str(tmp_path / "mine.yaml")  # absolute
     with pytest.raises(ValueError, match=r"optimiser: parameter file 'nope.yaml' not found"):
         node_set("sim", params_files={"optimiser": "nope.yaml"})
+
+
+def test_nodes_stop_when_the_launcher_is_killed(tmp_path):
+    """SIGKILL of ``qddleg bringup`` (no chance to forward anything): the nodes, each in its
+    own session, still stop by their parent-death signal, and the force logger closes its bag
+    cleanly (SIGINT, not a kill)."""
+    _, pids = _run_set(
+        tmp_path, signal.SIGKILL, "--skip", "optimiser", "--skip", "sim-bridge",
+        wait_for=("recording to",), expect_code=-signal.SIGKILL,
+    )
+    deadline = time.monotonic() + 20
+    while _alive(pids) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert _alive(pids) == []
+    bags = [path.parent for path in (tmp_path / "bags").rglob("metadata.yaml")]
+    assert len(bags) == 1  # rosbag2 writes metadata.yaml when the bag is closed

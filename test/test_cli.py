@@ -153,3 +153,22 @@ def test_arguments_rcl_refuses_end_in_one_line_not_a_traceback(tmp_path: Path) -
         assert result.returncode == 2, result.stderr
         assert "Traceback" not in result.stderr and "cannot start" in result.stderr, args
     assert list(tmp_path.iterdir()) == [tmp_path / "broken.yaml"]
+
+
+def test_jump_refuses_unwritable_outputs_before_starting_anything(tmp_path: Path) -> None:
+    """Issue 12, item 5: `--out` naming a file or an unwritable place, or a `--json` in an
+    unwritable folder, was a traceback (the latter after the whole jump had run)."""
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    cases = {
+        ("--out", str(a_file)): "exists and is not a folder",
+        ("--out", "/proc/x"): "is not writable",
+        ("--out", str(tmp_path / "out"), "--json", "/proc/x/s.json"): "is not writable",
+        ("--out", str(tmp_path / "out"), "--json", str(tmp_path)): "is a folder",
+    }
+    for args, reason in cases.items():
+        result = _run_in(tmp_path, "jump", *args, timeout_s=30.0)
+        assert result.returncode == 2, (args, result.stdout, result.stderr)
+        assert reason in result.stderr, (args, result.stderr)
+        assert "Traceback" not in result.stderr + result.stdout
+        assert "[INFO]" not in result.stdout  # no node was started

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import itertools
 import socket
+import subprocess
+import sys
 import time
 
 import numpy as np
 import pytest
-from conftest import CONFIG, spin_until, wait_for
+from conftest import CONFIG, REPO, ros_env, spin_until, wait_for
 
 from qddleg_core.backend import ActuatorSetpoint
 from qddleg_core.devices.fake_netft import FakeNetFt, FakeNetFtConfig
@@ -258,3 +260,55 @@ def test_hardware_bridge_node_silent_motor_trips_the_fault(start_node, ros_node)
     assert "knee" in message and ("damping" in message or "zero torque" in message)
     assert states and node.alive()
     assert node.stop() == 0, node.output()
+
+
+def test_foot_contact_diagnostic_is_the_shared_detector(rig) -> None:
+    """The rail diagnostic's foot_contact comes from the one ContactDetector with the
+    controller's thresholds (hysteresis: 1.5 N, between off 1 N and on 2 N, still counts as
+    contact for a foot that starts loaded; a single 2 N threshold said "unloaded")."""
+    from qddleg_core.contact import ContactDetector
+
+    backend, _ = rig(FakeNetFtConfig(port=0, weight_n=1.5))
+    run(backend, effort(0.0, 0.0), 0.1)
+    assert isinstance(backend.contact, ContactDetector)
+    rail = status(backend, "rail")
+    assert dict(rail.values)["foot_contact"] == "True" and rail.level == HealthStatus.OK
+    # the thresholds are the parameters': 6.47 N of weight under off 7 N is no contact
+    backend, _ = rig(contact_on_n=10.0, contact_off_n=7.0)
+    run(backend, effort(0.0, 0.0), 0.1)
+    rail = status(backend, "rail")
+    assert dict(rail.values)["foot_contact"] == "False" and rail.level == HealthStatus.WARN
+    with pytest.raises(ValueError, match="contact_off_n"):
+        rig(contact_on_n=1.0, contact_off_n=2.0)
+
+
+def test_hardware_bridge_refuses_lockstep() -> None:
+    """A real leg moves on the wall clock: lockstep is refused at start, with the reason."""
+    result = subprocess.run(
+        [sys.executable, "-m", "qddleg_ros.cli", "hardware-bridge", *SIM_ARGS,
+         "-p", "timing:=lockstep"],
+        cwd=REPO, capture_output=True, text=True, timeout=60, env=ros_env(),
+    )
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "lockstep needs a simulated backend" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_envelope_cut_lowers_the_feedforward_the_drive_gets(rig) -> None:
+    """Where the envelope clips the drive law, the backend lowers the feed-forward it sends
+    by the cut, so the drive's own PD at the measured state gives the clipped torque (without
+    the cut the drive would apply the whole 15 N m its PD and feed-forward ask for)."""
+    backend, _ = rig()
+    q_stand = np.array(standing_pose(LEG))
+    envelope = LEG.knee_actuator.envelope
+    setpoint = ActuatorSetpoint(q_stand + np.array([0.0, 0.05]), np.zeros(2),
+                                np.array([0.0, 200.0]), np.zeros(2), np.array([0.0, 5.0]))
+    backend.advance(0.001, setpoint)  # one cycle, the leg still at rest
+    q = backend.motors.positions()
+    requested_knee = 5.0 + 200.0 * (q_stand[1] + 0.05 - q[1])
+    assert backend.requested_torque_nm[1] == pytest.approx(requested_knee, abs=0.5)
+    limit = envelope.torque_limit_nm(requested_knee, float(backend.motors.velocities()[1]))
+    assert requested_knee > limit + 2.0  # the envelope cuts
+    assert backend.applied_torque_nm[1] == pytest.approx(limit)
+    # what the simulated drive computed from the frame it received (12-bit torque quantum)
+    assert backend.motors.torques()[1] == pytest.approx(limit, abs=0.1)

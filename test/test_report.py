@@ -18,10 +18,24 @@ from test_recording import FLUSH_S, close_chunk, complete_chunk_messages, serial
 from qddleg_core import GRAVITY_M_S2
 from qddleg_core.plan import JumpPlan
 from qddleg_core.recording import BagRecorder, TopicSpec
-from qddleg_msgs_py.conversions import jump_plan_to_msg, time_to_msg
+from qddleg_core.trajectory import SetpointTrajectory
+from qddleg_msgs_py.conversions import (
+    jump_plan_to_msg,
+    setpoint_trajectory_to_msg,
+    time_to_msg,
+)
 from qddleg_ros.tools import report
 
 T0_NS = 1_700_000_000_000_000_000
+LATER_START_S = 100.05
+HOLD = SetpointTrajectory.from_points([0.0], [(0.3, 1.0)], [(0.0, 0.0)], [(0.5, -1.0)],
+                                      (30.0, 20.0), (0.5, 0.4))
+"""At the recorded state q = (0.2, 1.2), qd = (1, -2): tau = ff + kp (q_des - q) + kd (0 - qd)
+= (0.5 + 3 - 0.5, -1 - 4 + 0.8) = (3.0, -4.2) N m."""
+LATER = SetpointTrajectory.from_points([0.0, 0.1], [(0.2, 1.2), (0.2, 1.2)],
+                                       [(0.0, 0.0), (0.0, 0.0)], [(0.0, 0.0), (2.0, 4.0)],
+                                       (0.0, 0.0), (0.0, 0.0), start_s=LATER_START_S)
+"""From 100.05 s on, no gains: the feed-forward, ramping linearly from 0 to (2, 4) in 0.1 s."""
 
 
 def make_plan() -> JumpPlan:
@@ -47,7 +61,7 @@ def write_bag(tmp_path, storage="mcap", chunk_every=0):
                            flush_period_s=FLUSH_S if chunk_every else 1.0)
     for topic, msgtype in (("/qddleg/wrench", "geometry_msgs/msg/WrenchStamped"),
                            ("/joint_states", "sensor_msgs/msg/JointState"),
-                           ("/qddleg/joint_command", "sensor_msgs/msg/JointState"),
+                           ("/qddleg/joint_trajectory", "trajectory_msgs/msg/JointTrajectory"),
                            ("/qddleg/jump_plan", "trajectory_msgs/msg/JointTrajectory")):
         recorder.add_topic(TopicSpec(topic, msgtype))
     bag = recorder.start()
@@ -63,13 +77,13 @@ def write_bag(tmp_path, storage="mcap", chunk_every=0):
         state = JointState(name=["rail", "hip", "knee"], position=[float(z[k]), 0.2, 1.2],
                            velocity=[float(zdot[k]), 1.0, -2.0], effort=[0.0, 0.4, -0.8])
         state.header.stamp = stamp
-        command = JointState(name=["hip", "knee"], effort=[0.5, -1.0])
-        command.header.stamp = stamp
         ns = T0_NS + int(ti * 1e9) + 1
         recorder.write("/qddleg/wrench", ns, serialize(wrench, "geometry_msgs/msg/WrenchStamped"))
         recorder.write("/joint_states", ns, serialize(state, "sensor_msgs/msg/JointState"))
-        recorder.write("/qddleg/joint_command", ns,
-                       serialize(command, "sensor_msgs/msg/JointState"))
+        if k in (0, 1):  # a hold on receipt (zero stamp), then one stamped to start later
+            hold = setpoint_trajectory_to_msg(HOLD if k == 0 else LATER)
+            recorder.write("/qddleg/joint_trajectory", ns,
+                           serialize(hold, "trajectory_msgs/msg/JointTrajectory"))
         if chunk_every and k % chunk_every == chunk_every - 1:
             close_chunk(recorder)
     recorder.stop()
@@ -88,7 +102,7 @@ def test_report_figures_and_json_match_the_synthetic_jump(tmp_path, storage, cap
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
     summary = json.loads((out / "summary.json").read_text())
     assert summary["samples"] == {"wrench": samples, "joint_states": samples}
-    assert summary["message_counts"]["/qddleg/joint_command"] == samples
+    assert summary["message_counts"]["/qddleg/joint_trajectory"] == 2
     (jump,) = summary["jumps"]
     assert jump["takeoff_s"] - 100.0 == pytest.approx(exp["takeoff_s"], abs=5e-5)
     assert jump["stance_time_s"] == pytest.approx(exp["takeoff_s"] - exp["push_s"], abs=1e-4)
@@ -142,3 +156,21 @@ def test_report_recover_salvages_a_cut_file_the_metadata_still_lists(tmp_path, a
     assert sum(summary["message_counts"].values()) == len(kept)
     (jump,) = summary["jumps"]  # the jump (t < 0.7 s of 1 s) is in the complete chunks
     assert jump["takeoff_s"] - 100.0 == pytest.approx(exp["takeoff_s"], abs=5e-5)
+
+
+def test_commanded_torque_is_the_drive_law_of_the_setpoint_in_force(tmp_path):
+    """joints.png's commanded torque: the zero-stamped hold from the state it followed, the
+    stamped trajectory from its own start (not from when it was recorded)."""
+    bag, _, _, samples = write_bag(tmp_path)
+    streams = report.read_streams(bag)
+    assert [start for start, _ in streams.trajectories] == pytest.approx(
+        [streams.state_t[0], LATER_START_S])
+    torque = report.commanded_torque_nm(streams)
+    assert torque.shape == (samples, 2)
+    held = streams.state_t < LATER_START_S
+    assert torque[held] == pytest.approx(np.tile([3.0, -4.2], (int(held.sum()), 1)))
+    ramp = (streams.state_t >= LATER_START_S) & (streams.state_t <= LATER_START_S + 0.1)
+    fraction = (streams.state_t[ramp] - LATER_START_S) / 0.1
+    assert torque[ramp] == pytest.approx(np.outer(fraction, [2.0, 4.0]), abs=1e-9)
+    after = streams.state_t > LATER_START_S + 0.1
+    assert torque[after] == pytest.approx(np.tile([2.0, 4.0], (int(after.sum()), 1)))

@@ -438,7 +438,7 @@ def test_push_off_energy_balance_within_a_tenth_of_a_percent(name):
     with SimulatedStand(leg) as sim:
         start = trajectory.setpoint_at(0.0)
         sim.reset((float(plan.z_m[0]), *map(float, start.position_rad)))
-        per_ms = round(1e-3 / sim.dt_s)  # the controller's 1 kHz commands
+        per_ms = round(1e-3 / sim.dt_s)  # the setpoint sampled every 1 ms, held in between
         samples = {}
 
         def setpoint(k: int) -> ActuatorSetpoint:

@@ -37,6 +37,7 @@ import numpy as np
 
 from qddleg_core.backend import DriveLaw, SetpointSource
 from qddleg_core.clock import SteadyWallClock
+from qddleg_core.contact import ContactConfig, ContactDetector
 from qddleg_core.devices import can_driver
 from qddleg_core.devices.mit_protocol import load_mit_presets
 from qddleg_core.devices.netft import NetFtClient
@@ -92,7 +93,8 @@ class HardwareBackend:
         simulator: In-process simulated drives serving ``motors``' bus, or None.
         ft_rotation: Sensor axes in ``ground``.
         ft_origin_m: Sensor origin in ``ground`` (m).
-        contact_force_n: Vertical ground force above which the foot counts as on the ground.
+        contact: Thresholds of the shared contact detector (the controller's defaults) that
+            tells the ``foot_contact`` diagnostic, fed every new F/T sample.
         set_zero_on_start: Send "set zero" before entering motor mode.
         tare_on_start: Tare the F/T at the first sample.
         simulator_threaded: The simulated drives run their own thread (else the backend pumps
@@ -111,7 +113,7 @@ class HardwareBackend:
         simulator: can_driver.SimulatedMotorBus | None = None,
         ft_rotation: np.ndarray | None = None,
         ft_origin_m: np.ndarray | None = None,
-        contact_force_n: float = 2.0,
+        contact: ContactConfig | None = None,
         set_zero_on_start: bool = False,
         tare_on_start: bool = False,
         simulator_threaded: bool = False,
@@ -125,7 +127,7 @@ class HardwareBackend:
         self.reply_wait_s = float(reply_wait_s)
         self.ft_rotation = np.eye(3) if ft_rotation is None else np.asarray(ft_rotation, float)
         self.ft_origin_m = np.zeros(3) if ft_origin_m is None else np.asarray(ft_origin_m, float)
-        self.contact_force_n = float(contact_force_n)
+        self.contact = ContactDetector(contact)
         self._tare_pending = bool(tare_on_start)
         self.drive = DriveLaw((leg.hip_actuator.envelope, leg.knee_actuator.envelope))
         self.requested_torque_nm = np.zeros(2)
@@ -203,6 +205,7 @@ class HardwareBackend:
                                             self.ft_origin_m)
             stamp = self._clock.from_monotonic_s(sample.received_s)
             self._wrench_cache = (sample, WrenchSample(stamp, force, torque))
+            self.contact.update(stamp, float(force[2]))
         return self._wrench_cache[1]
 
     def reset(self) -> None:
@@ -221,8 +224,8 @@ class HardwareBackend:
         else:
             statuses.append(HealthStatus("qddleg hardware: force/torque", HealthStatus.WARN,
                                          "no F/T sensor configured (wrench is zero)"))
-        _, wrench = self.read()
-        contact = bool(wrench.force[2] > self.contact_force_n)
+        self.read()  # feeds the newest F/T sample to the contact detector
+        contact = self.contact.in_contact is True
         values = (
             ("rail_source", "kinematics (hip height with the foot on the ground)"),
             ("foot_contact", str(contact)),
@@ -269,6 +272,11 @@ def create_backend(parameters: Mapping[str, Any], leg: LegDescription) -> Hardwa
         ValueError: on inconsistent parameters (the node reports it and does not start).
     """
     p = dict(parameters)
+    contact = ContactConfig(  # checked before any device is opened
+        contact_on_n=float(p.get("contact_on_n", 2.0)),
+        contact_off_n=float(p.get("contact_off_n", 1.0)),
+        contact_samples=int(p.get("contact_samples", 2)),
+    )
     presets = load_mit_presets()
     models = [str(m) for m in p.get("motor_models", ["thesis_bldc", "thesis_bldc"])]
     if len(models) == 1:
@@ -367,7 +375,7 @@ def create_backend(parameters: Mapping[str, Any], leg: LegDescription) -> Hardwa
         leg, motors, ft, simulator,
         ft_rotation=rotation_rpy(*rpy),
         ft_origin_m=np.array(origin),
-        contact_force_n=float(p.get("contact_force_n", 2.0)),
+        contact=contact,
         set_zero_on_start=bool(p.get("motor_set_zero_on_start", False)),
         tare_on_start=bool(p.get("netft_tare_on_start", False)),
         simulator_threaded=bool(p.get("sim_motor_thread", False)),

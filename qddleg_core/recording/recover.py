@@ -3,8 +3,9 @@
 An MCAP file only gets its index and footer when it is closed; readers refuse a file without
 them, or one cut short later (a copy that ran out of space, a file system that lost its end).
 :func:`salvage_mcap` walks the data section record by record and keeps every schema, channel
-and message up to the last *complete* chunk (a chunk cut short is dropped). A sqlite3 file keeps
-its committed rows up to the first missing or cut page (:func:`salvage_sqlite3`).
+and message up to the last *complete* chunk (a chunk cut short is dropped). Of a sqlite3 file
+every committed message row whose page survived is kept, page by page, past missing or cut
+pages (:func:`salvage_sqlite3`).
 
 :func:`recover_bag` checks every storage file of a bag folder -- the files ``metadata.yaml``
 lists, the ``_partial_<i>/`` file being written, files it does not list -- whatever the

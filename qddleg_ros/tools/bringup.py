@@ -28,7 +28,11 @@ from pathlib import Path
 from typing import IO, Any
 
 from qddleg_core.leg import config_path
-from qddleg_ros.node_support import apply_local_ros_environment, resolve_params_file
+from qddleg_ros.node_support import (
+    PARENT_PID_ENVIRONMENT,
+    apply_local_ros_environment,
+    resolve_params_file,
+)
 
 NODE_CONFIG = {
     "optimiser": "optimiser.yaml",
@@ -164,6 +168,10 @@ class ProcessSet:
     def _launch(self, spec: NodeSpec) -> None:
         env = apply_local_ros_environment(dict(os.environ))
         env["PYTHONUNBUFFERED"] = "1"
+        # The node stops when this process dies (it runs in its own session, so a SIGKILL of
+        # ours would otherwise leave it running). Linux ties the death signal to the thread
+        # that forks: start nodes from a thread that lives as long as the set.
+        env[PARENT_PID_ENVIRONMENT] = str(os.getpid())
         width = max(len(s.name) for s in self.specs)
         process = subprocess.Popen(
             spec.argv(),

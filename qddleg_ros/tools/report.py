@@ -3,8 +3,12 @@
 Reads any rosbag2 bag (MCAP or sqlite3, from ``force_logger`` or ``ros2 bag record``) with
 rosbags' ``AnyReader`` and the message definitions stored in it; uses ``/qddleg/wrench``
 (geometry_msgs/WrenchStamped), ``/joint_states`` (sensor_msgs/JointState, joints rail, hip,
-knee), ``/qddleg/joint_command`` and ``/qddleg/jump_plan`` (trajectory_msgs/JointTrajectory),
-whichever are present. Jump metrics come from :func:`qddleg_core.jump_metrics.analyse`.
+knee), ``/qddleg/joint_trajectory`` (the controller's setpoint trajectories) and
+``/qddleg/jump_plan`` (both trajectory_msgs/JointTrajectory), whichever are present. Jump
+metrics come from :func:`qddleg_core.jump_metrics.analyse`. The commanded torque drawn in
+``joints.png`` is the drive law (:func:`qddleg_core.backend.drive_law_nm`) of the setpoint in
+force at each recorded joint state, at that state: what the bridge requested before the
+envelope clip, at the publish rate (the measured effort is the applied, clipped torque).
 
 A recording interrupted by kill -9, or a bag whose files were cut, is recovered first
 (:func:`qddleg_core.recording.recover_bag`; ``--recover`` forces it; it also runs automatically
@@ -27,13 +31,16 @@ from typing import Any
 
 import numpy as np
 
+from qddleg_core.backend import drive_law_nm
 from qddleg_core.jump_metrics import ContactConfig, JumpMetrics, analyse, phases
 from qddleg_core.plan import JumpPlan
 from qddleg_core.recording import RecordingError, RecoveryResult, needs_recovery, recover_bag
+from qddleg_core.trajectory import SetpointTrajectory, TrajectoryPlayer
+from qddleg_msgs_py.conversions import setpoint_trajectory_from_msg
 
 WRENCH = "/qddleg/wrench"
 JOINT_STATES = "/joint_states"
-JOINT_COMMAND = "/qddleg/joint_command"
+JOINT_TRAJECTORY = "/qddleg/joint_trajectory"
 JUMP_PLAN = "/qddleg/jump_plan"
 
 
@@ -52,9 +59,9 @@ class Streams:
     position: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     velocity: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     effort: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    command_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    command: dict[str, list[float]] = field(default_factory=dict)
-    command_time: dict[str, list[float]] = field(default_factory=dict)
+    trajectories: list[tuple[float, SetpointTrajectory]] = field(default_factory=list)
+    """(resolved start, trajectory) in recording order; a zero stamp (start on receipt)
+    resolves to the stamp of the newest joint state recorded before it."""
     plans: list[tuple[float, JumpPlan]] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
     types: dict[str, str] = field(default_factory=dict)
@@ -84,8 +91,8 @@ def read_streams(bag: Path) -> Streams:
         out.counts = {c.topic: 0 for c in reader.connections}
         out.types = {c.topic: c.msgtype for c in reader.connections}
         wanted = [
-            c for c in reader.connections if c.topic in (WRENCH, JOINT_STATES, JOINT_COMMAND,
-                                                         JUMP_PLAN)
+            c for c in reader.connections
+            if c.topic in (WRENCH, JOINT_STATES, JOINT_TRAJECTORY, JUMP_PLAN)
         ]
         for connection in reader.connections:
             out.counts[connection.topic] = connection.msgcount
@@ -112,11 +119,16 @@ def read_streams(bag: Path) -> Streams:
                 state_t.append(_stamp(msg))
                 for key in rows:
                     rows[key].append([float(v) for v in getattr(msg, key)])
-            elif topic == JOINT_COMMAND and msgtype == "sensor_msgs/msg/JointState":
-                stamp = _stamp(msg)
-                for name, value in zip(msg.name, msg.effort):
-                    out.command.setdefault(name, []).append(float(value))
-                    out.command_time.setdefault(name, []).append(stamp)
+            elif topic == JOINT_TRAJECTORY and msgtype == "trajectory_msgs/msg/JointTrajectory":
+                try:
+                    trajectory = setpoint_trajectory_from_msg(msg)
+                except ValueError:  # MessageError
+                    out.rejected += 1  # the bridge rejected it too
+                    continue
+                start = trajectory.start_s
+                if math.isnan(start):
+                    start = state_t[-1] if state_t else _stamp(msg)
+                out.trajectories.append((float(start), trajectory))
             elif topic == JUMP_PLAN and msgtype == "trajectory_msgs/msg/JointTrajectory":
                 try:
                     out.plans.append((_stamp(msg), plan_from_trajectory(msg)))
@@ -138,6 +150,36 @@ def _joint(streams: Streams, key: str, joint: str) -> np.ndarray | None:
         return None
     values: np.ndarray = getattr(streams, key)
     return values[:, streams.state_names.index(joint)]
+
+
+def commanded_torque_nm(streams: Streams) -> np.ndarray:
+    """The torque the bridge's drive law requested at each recorded joint state, shape (N, 2)
+    for (hip, knee); NaN before the first trajectory or without hip/knee states.
+
+    The setpoint in force at time t is that of the trajectory with the latest start <= t (a
+    newer one replaces the running one from its start; later in the recording wins a tie),
+    evaluated by the bridge's own :class:`TrajectoryPlayer`.
+    """
+    torque = np.full((len(streams.state_t), 2), np.nan)
+    q = [_joint(streams, "position", joint) for joint in ("hip", "knee")]
+    qd = [_joint(streams, "velocity", joint) for joint in ("hip", "knee")]
+    if not streams.trajectories or any(v is None for v in (*q, *qd)):
+        return torque
+    order = sorted(range(len(streams.trajectories)),
+                   key=lambda k: (streams.trajectories[k][0], k))
+    starts = np.array([streams.trajectories[k][0] for k in order])
+    players = [TrajectoryPlayer(streams.trajectories[k][1], streams.trajectories[k][0])
+               for k in order]
+    active = np.searchsorted(starts, streams.state_t, side="right") - 1
+    for i, k in enumerate(active):
+        if k < 0:
+            continue
+        s = players[k].setpoint_at(float(streams.state_t[i]))
+        position = np.array([q[0][i], q[1][i]])  # type: ignore[index]
+        velocity = np.array([qd[0][i], qd[1][i]])  # type: ignore[index]
+        torque[i] = drive_law_nm(s.position_rad, s.velocity_rad_s, s.kp_nm_per_rad,
+                                 s.kd_nm_s_per_rad, s.feedforward_nm, position, velocity)
+    return torque
 
 
 def jump_metrics(streams: Streams, config: ContactConfig) -> list[JumpMetrics]:
@@ -206,14 +248,15 @@ def _figures(streams: Streams, jumps: list[JumpMetrics], config: ContactConfig,
     written.append("ground_force.png")
 
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for joint in ("hip", "knee"):
+    commanded = commanded_torque_nm(streams)
+    for index, joint in enumerate(("hip", "knee")):
         effort = _joint(streams, "effort", joint)
         speed = _joint(streams, "velocity", joint)
         if effort is not None:
-            top.plot(streams.state_t - origin, effort, label=f"{joint} measured", lw=1)
-        if joint in streams.command:
-            top.plot(np.asarray(streams.command_time[joint]) - origin, streams.command[joint],
-                     ls="--", lw=0.8, label=f"{joint} command")
+            top.plot(streams.state_t - origin, effort, label=f"{joint} applied", lw=1)
+        if np.any(np.isfinite(commanded[:, index])):
+            top.plot(streams.state_t - origin, commanded[:, index], ls="--", lw=0.8,
+                     label=f"{joint} commanded (before the clip)")
         if speed is not None:
             bottom.plot(streams.state_t - origin, speed, label=joint, lw=1)
     for axis, label in ((top, "joint torque (N m)"), (bottom, "joint speed (rad/s)")):
