@@ -13,7 +13,14 @@
 * Control inputs: a controller's joint-state and wrench subscriptions and the bridge's
   heartbeat subscription use :data:`CONTROL_INPUT_QOS` (reliable, depth 10): the callbacks
   handle each sample quickly, a short backlog costs little, and a long backlog of stale samples
-  is never queued up.
+  is never queued up. In lockstep the controller must answer every state, so it is reliable.
+* Realtime state inputs: the controller's joint-state and wrench subscriptions on the wall
+  clock use :data:`REALTIME_STATE_INPUT_QOS` (best effort, depth 10; the sensor-data choice):
+  the controller wants the newest sample, not every one. A reliable reader delivers in order:
+  after this process stalled (measured with SIGSTOP, 0.28-0.5 s) the samples its full queue
+  missed had to be repaired first, and no new state reached the controller for another
+  0.25 s, which it took for a lost bridge. A best-effort reader matches the reliable writer
+  and gets the next sample at once.
 * The jump plan: reliable, transient-local, depth 1, so a late subscriber gets the current plan.
 * Status topics (controller state, metrics, diagnostics): reliable, volatile, depth 10.
 * Recorders subscribe with :data:`RECORDER_QOS` (reliable, depth 1000).
@@ -48,6 +55,12 @@ CONTROL_INPUT_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=10,
     reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+REALTIME_STATE_INPUT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
 )
 PLAN_QOS = QoSProfile(

@@ -214,6 +214,9 @@ class ControllerNode(Node):
         self._state: LegState | None = None
         self._state_mono_s = -math.inf
         self._watchdog_mono_s = monotonic_s()
+        self._stall_mono_s = -math.inf
+        """When this process was last found to have stalled: silence is counted from the later
+        of that and the newest state (a stall is no evidence against the bridge)."""
         self._watchdog_period_s = 0.02
         self._bridge = "waiting"  # waiting | ok | lost | restarted
         self._last_sent: SetpointTrajectory | None = None
@@ -241,15 +244,18 @@ class ControllerNode(Node):
             DiagnosticArray, names.DIAGNOSTICS_TOPIC, qos.STATUS_QOS
         )
         # raw: the states and wrenches are read straight from their CDR bytes (building the
-        # message objects was a third of this node's CPU at 2 kHz)
+        # message objects was a third of this node's CPU at 2 kHz). Realtime: best effort, the
+        # newest sample at once after a stall of this process (qos.REALTIME_STATE_INPUT_QOS);
+        # lockstep: reliable, every state is answered.
+        state_qos = qos.CONTROL_INPUT_QOS if self._lockstep else qos.REALTIME_STATE_INPUT_QOS
         self.create_subscription(
-            JointState, names.JOINT_STATES_TOPIC, self._on_state, qos.CONTROL_INPUT_QOS, raw=True
+            JointState, names.JOINT_STATES_TOPIC, self._on_state, state_qos, raw=True
         )
         self.create_subscription(
             JointTrajectory, names.JUMP_PLAN_TOPIC, self._on_plan, qos.PLAN_QOS
         )
         self.create_subscription(
-            WrenchStamped, names.WRENCH_TOPIC, self._on_wrench, qos.CONTROL_INPUT_QOS, raw=True
+            WrenchStamped, names.WRENCH_TOPIC, self._on_wrench, state_qos, raw=True
         )
         self.create_service(Trigger, names.JUMP_SERVICE, self._on_jump)
         self.create_service(Trigger, names.STOP_SERVICE, self._on_stop)
@@ -389,13 +395,14 @@ class ControllerNode(Node):
                 # This process itself stalled: queued states are still to come; do not blame
                 # the bridge now, and renew the hold the bridge may have dropped meanwhile.
                 self.self_stalls += 1
+                self._stall_mono_s = now
                 self._reassert("the controller stalled")
                 return
-            if (
-                self._state is not None
-                and self._bridge == "ok"
-                and now - self._state_mono_s > self._timeout_s
-            ):
+            # Silence while this process ran: after a stall of its own the executor may run
+            # this timer again before the states queued meanwhile (measured: a 280 ms SIGSTOP
+            # latched a false "bridge lost" and its damping cut the jump).
+            silent_s = now - max(self._state_mono_s, self._stall_mono_s)
+            if self._state is not None and self._bridge == "ok" and silent_s > self._timeout_s:
                 self._bridge_fault(
                     "lost", f"bridge lost: no joint state for {now - self._state_mono_s:.3f} s"
                 )
