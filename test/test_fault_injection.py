@@ -104,8 +104,16 @@ def test_every_node_killed_during_a_jump_leaves_a_safe_stack(tmp_path, timing):
         reply = stack.call(names.JUMP_SERVICE)
         assert not reply.success and "damping" in reply.message
         wait_for_stand(stack.mon, stack.processes, 60.0)  # enable -> stands again
-        stop = stack.call(names.RECORD_STOP_SERVICE, timeout_s=30.0)
-        assert stop.success, stop.message
+        # Sent again while unanswered: a fresh client's first request can lose its response
+        # (the server has not matched the client's response reader yet); a repeated stop then
+        # answers "not recording", so the log must show the bag was closed by this stop.
+        stop = stack.call(names.RECORD_STOP_SERVICE, timeout_s=30.0, resend_s=2.0)
+        assert stop.success or stop.message == "not recording", stop.message
+        stack.mon.wait(
+            lambda: any("[force-logger" in line and "recording closed:" in line
+                        for line in stack.processes.lines),
+            10.0, "the restarted logger to close its bag", stack.processes,
+        )
         pids = list(stack.processes.all_pids)
 
     # no process is left: the killed ones and the restarted ones are all gone
