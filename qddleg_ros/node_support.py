@@ -27,17 +27,20 @@ discovery multicasts beyond the machine; a user on a real robot network override
 
 PARENT_PID_ENVIRONMENT = "QDDLEG_PARENT_PID"
 """Set by :class:`qddleg_ros.tools.bringup.ProcessSet` for every node it starts: the node then
-stops (SIGINT, so the force logger closes its bag) when that process dies, even by SIGKILL.
+shuts down cleanly (the force logger closes its bag) when that process dies, even by SIGKILL.
 Without it a killed ``qddleg jump`` or test run left its nodes running in their own sessions,
 burning the two cores the next run needs."""
 
 
 def stop_with_parent(environ: dict[str, str] | None = None) -> bool:
-    """Ask Linux to send SIGINT to this process when its launcher dies (``PR_SET_PDEATHSIG``).
+    """Shut rclpy down when this process's launcher dies (Linux ``PR_SET_PDEATHSIG``).
 
-    Does nothing unless :data:`PARENT_PID_ENVIRONMENT` names the parent; if that parent is
-    already gone (it died between fork and here), interrupts at once. Returns whether the
-    death signal is armed.
+    The death signal is SIGUSR1 with a handler that shuts rclpy down once: the kernel sends it
+    again each time a dying multithreaded parent hands the child to its next thread (measured:
+    twice), and as SIGINT the second one raised KeyboardInterrupt inside the force logger's
+    bag close. Does nothing unless :data:`PARENT_PID_ENVIRONMENT` names the parent; if that
+    parent is already gone (it died between fork and here), shuts down at once. Returns whether
+    the death signal is armed. Call after ``rclpy.init``, from the main thread.
     """
     target = os.environ if environ is None else environ
     expected = target.get(PARENT_PID_ENVIRONMENT, "")
@@ -46,12 +49,19 @@ def stop_with_parent(environ: dict[str, str] | None = None) -> bool:
     import ctypes
     import signal
 
+    def _parent_died(signum: int, frame: object) -> None:
+        del signum, frame
+        import rclpy
+
+        rclpy.try_shutdown()  # idempotent: the spin loop ends, run_node closes the node
+
+    signal.signal(signal.SIGUSR1, _parent_died)
     pr_set_pdeathsig = 1
     libc = ctypes.CDLL(None, use_errno=True)
-    if libc.prctl(pr_set_pdeathsig, int(signal.SIGINT), 0, 0, 0) != 0:
+    if libc.prctl(pr_set_pdeathsig, int(signal.SIGUSR1), 0, 0, 0) != 0:
         return False
     if os.getppid() != int(expected):
-        os.kill(os.getpid(), signal.SIGINT)
+        os.kill(os.getpid(), signal.SIGUSR1)
     return True
 
 
@@ -322,7 +332,7 @@ def run_node(
     except Exception as error:  # noqa: BLE001 - rclpy's RCLError: arguments rcl cannot parse
         print(f"[qddleg] cannot start: {_rcl_message(error)}", file=sys.stderr)
         return 2
-    stop_with_parent()  # after rclpy.init: its SIGINT handler then shuts the node down cleanly
+    stop_with_parent()  # after rclpy.init, so rclpy exists for the handler to shut down
     node = None
     code = 0
     try:
@@ -352,6 +362,9 @@ def run_node(
         if node is not None:
             close = getattr(node, "close", None)
             if callable(close):
+                # A second Ctrl-C (or SIGTERM) must not interrupt the close half-way (a bag
+                # without its metadata); the teardown below is bounded anyway.
+                _ignore_stop_signals()
                 close()  # the node's own resources (bags, devices, threads) are released here
         # rclpy's teardown below has been seen to hang, rarely, after a clean close() (one
         # force-logger exit in many hundreds of runs); bound it so the process still exits with
@@ -364,6 +377,14 @@ def run_node(
         rclpy.try_shutdown()
         watchdog.cancel()
     return code
+
+
+def _ignore_stop_signals() -> None:
+    import signal
+
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
 
 
 TEARDOWN_TIMEOUT_S = 3.0

@@ -44,7 +44,8 @@ def test_node_set_overrides_follow_the_options():
 
 
 def _run_set(
-    tmp_path, sig: int, *extra: str, wait_for: tuple[str, ...] = (), expect_code: int = 0
+    tmp_path, sig: int, *extra: str, wait_for: tuple[str, ...] = (), expect_code: int = 0,
+    ready: tuple[str, ...] = ("phase disabled -> idle",),
 ) -> tuple[str, list[int]]:
     log = tmp_path / "bringup.log"
     with open(log, "wb") as stream:
@@ -77,7 +78,7 @@ def _run_set(
                 children = psutil.Process(process.pid).children(recursive=True)
                 text = log.read_text(errors="replace")
                 if len(children) >= expected and all(
-                    item in text for item in ("phase disabled -> idle", *wait_for)
+                    item in text for item in (*ready, *wait_for)
                 ):
                     break
                 time.sleep(0.2)
@@ -138,10 +139,11 @@ def test_params_files_are_found_from_another_directory(tmp_path, monkeypatch):
 def test_nodes_stop_when_the_launcher_is_killed(tmp_path):
     """SIGKILL of ``qddleg bringup`` (no chance to forward anything): the nodes, each in its
     own session, still stop by their parent-death signal, and the force logger closes its bag
-    cleanly (SIGINT, not a kill)."""
+    cleanly (the signal came twice, once per thread of the dying parent: as SIGINT the second
+    one broke the close in 2 of 6 runs)."""
     _, pids = _run_set(
         tmp_path, signal.SIGKILL, "--skip", "optimiser", "--skip", "sim-bridge",
-        wait_for=("recording to",), expect_code=-signal.SIGKILL,
+        ready=("recording to", "controller: leg"), expect_code=-signal.SIGKILL,
     )
     deadline = time.monotonic() + 20
     while _alive(pids) and time.monotonic() < deadline:
@@ -149,3 +151,36 @@ def test_nodes_stop_when_the_launcher_is_killed(tmp_path):
     assert _alive(pids) == []
     bags = [path.parent for path in (tmp_path / "bags").rglob("metadata.yaml")]
     assert len(bags) == 1  # rosbag2 writes metadata.yaml when the bag is closed
+
+
+def test_repeated_interrupts_do_not_break_the_bag_close(tmp_path):
+    """Ctrl-C pressed again and again while the force logger shuts down: the bag still gets
+    its metadata (the close is not interrupted half-way) and the exit code is 0."""
+    log = tmp_path / "logger.log"
+    with open(log, "wb") as stream:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "qddleg_ros.cli", "force-logger", "--ros-args",
+             "--params-file", "config/force_logger.yaml",
+             "-p", f"output_dir:={tmp_path / 'bags'}"],
+            stdout=stream, stderr=subprocess.STDOUT, env=ros_env(), cwd=REPO,
+            start_new_session=True,
+        )
+    try:
+        deadline = time.monotonic() + 30
+        while "recording to" not in log.read_text(errors="replace"):
+            assert time.monotonic() < deadline, log.read_text(errors="replace")
+            time.sleep(0.1)
+        time.sleep(1.5)  # a flushed chunk or two
+        for _ in range(40):  # every 20 ms for 0.8 s: some land inside the close
+            if process.poll() is not None:
+                break
+            process.send_signal(signal.SIGINT)
+            time.sleep(0.02)
+        assert process.wait(30) == 0, log.read_text(errors="replace")
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait(5)
+    bags = [path.parent for path in (tmp_path / "bags").rglob("metadata.yaml")]
+    assert len(bags) == 1, log.read_text(errors="replace")
+    assert "recording closed" in log.read_text(errors="replace")
