@@ -574,46 +574,6 @@ class ControllerNode(Node):
         self._diag_pub.publish(diagnostics_to_msg([status], stamp))
 
 
-class ShutdownTolerantExecutor:
-    """Delegates to an rclpy executor; a failure inside ``spin_once`` around a signal is a
-    shutdown, not a crash.
-
-    rclpy's SIGINT/SIGTERM handler shuts the context down from a deferred thread; a message
-    take in flight in the executor can fail first (measured: ``RuntimeError: Unable to
-    convert call argument '0' to Python object`` from ``take_message``, the context still
-    valid for a moment), which ``run_node`` would re-raise as a traceback with exit code 1.
-    After such a failure this waits up to 1 s for the context to go away and then reports a
-    clean shutdown; if the context stays valid the failure is logged (throttled) and spinning
-    goes on (bad input never crashes the node).
-    """
-
-    def __init__(self, executor: Any, logger: Any) -> None:
-        self._executor = executor
-        self._logger = logger
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._executor, name)
-
-    def spin_once(self, timeout_sec: float | None = None) -> None:
-        """One ``spin_once`` of the wrapped executor (see the class docstring)."""
-        import time
-
-        import rclpy
-        from rclpy.executors import ExternalShutdownException
-
-        try:
-            self._executor.spin_once(timeout_sec=timeout_sec)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            raise
-        except Exception as error:  # noqa: BLE001 - classified below
-            deadline = time.monotonic() + 1.0
-            while rclpy.ok() and time.monotonic() < deadline:
-                time.sleep(0.01)
-            if not rclpy.ok():
-                raise ExternalShutdownException() from None
-            self._logger.error(f"executor: {error!r}", throttle_duration_sec=1.0)
-
-
 def main(args: Sequence[str] | None = None) -> int:
     """Start the controller with the executor its ``executor`` parameter names."""
     holder: dict[str, ControllerNode] = {}
@@ -627,10 +587,10 @@ def main(args: Sequence[str] | None = None) -> int:
         if node.executor_kind == "events":
             from rclpy.experimental import EventsExecutor
 
-            return ShutdownTolerantExecutor(EventsExecutor(), node.get_logger())
+            return EventsExecutor()
         from rclpy.executors import SingleThreadedExecutor
 
-        return ShutdownTolerantExecutor(SingleThreadedExecutor(), node.get_logger())
+        return SingleThreadedExecutor()
 
     return run_node(factory, args, executor_factory=executor, spin_timeout_s=0.1)
 

@@ -32,36 +32,55 @@ Without it a killed ``qddleg jump`` or test run left its nodes running in their 
 burning the two cores the next run needs."""
 
 
-def stop_with_parent(environ: dict[str, str] | None = None) -> bool:
-    """Shut rclpy down when this process's launcher dies (Linux ``PR_SET_PDEATHSIG``).
+PARENT_POLL_PERIOD_S = 0.1
+"""How often a node started by a launcher checks that the launcher still lives."""
 
-    The death signal is SIGUSR1 with a handler that shuts rclpy down once: the kernel sends it
-    again each time a dying multithreaded parent hands the child to its next thread (measured:
-    twice), and as SIGINT the second one raised KeyboardInterrupt inside the force logger's
-    bag close. Does nothing unless :data:`PARENT_PID_ENVIRONMENT` names the parent; if that
-    parent is already gone (it died between fork and here), shuts down at once. Returns whether
-    the death signal is armed. Call after ``rclpy.init``, from the main thread.
+
+def stop_with_parent(environ: dict[str, str] | None = None) -> bool:
+    """Stop this node, as Ctrl-C would, when its launcher dies (even by SIGKILL).
+
+    A daemon thread compares ``os.getppid()`` with the pid in :data:`PARENT_PID_ENVIRONMENT`
+    every :data:`PARENT_POLL_PERIOD_S`; when the launcher is gone (the node was re-parented)
+    it sends this process one SIGINT, so the shutdown takes rclpy's own, tested Ctrl-C path
+    (its signal handler shuts the context down from its own thread; ``run_node`` then closes
+    the node, the force logger its bag). Earlier designs failed on it: ``PR_SET_PDEATHSIG``
+    as SIGINT came twice (once per exiting thread of the parent) and the second one broke the
+    bag's close; as SIGUSR1 whose Python handler called ``rclpy.try_shutdown()`` in the middle
+    of whatever the main thread ran, a controller once stayed alive in CI and disturbed every
+    later test of the run. Does nothing (returns False) unless the variable names a pid; if
+    the launcher is already gone (it died between fork and here) the SIGINT follows at once.
     """
     target = os.environ if environ is None else environ
     expected = target.get(PARENT_PID_ENVIRONMENT, "")
-    if not expected.isdigit() or not sys.platform.startswith("linux"):
+    if not expected.isdigit():
         return False
-    import ctypes
     import signal
 
-    def _parent_died(signum: int, frame: object) -> None:
-        del signum, frame
-        import rclpy
+    parent_pid = int(expected)
 
-        rclpy.try_shutdown()  # idempotent: the spin loop ends, run_node closes the node
+    def _watch_parent() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_PERIOD_S)
+        os.kill(os.getpid(), signal.SIGINT)
 
-    signal.signal(signal.SIGUSR1, _parent_died)
-    pr_set_pdeathsig = 1
-    libc = ctypes.CDLL(None, use_errno=True)
-    if libc.prctl(pr_set_pdeathsig, int(signal.SIGUSR1), 0, 0, 0) != 0:
+    threading.Thread(target=_watch_parent, name="qddleg-parent-watch", daemon=True).start()
+    return True
+
+
+STACK_DUMP_SIGNAL_NAME = "SIGUSR2"
+"""``kill -USR2 <pid>`` makes a running node print every thread's Python stack to stderr and
+go on (``faulthandler``): how a node that does not stop, or stops answering, is diagnosed."""
+
+
+def dump_stacks_on_signal() -> bool:
+    """Register :data:`STACK_DUMP_SIGNAL_NAME` with ``faulthandler``; False where it is absent."""
+    import faulthandler
+    import signal
+
+    number = getattr(signal, STACK_DUMP_SIGNAL_NAME, None)
+    if number is None or threading.current_thread() is not threading.main_thread():
         return False
-    if os.getppid() != int(expected):
-        os.kill(os.getpid(), signal.SIGUSR1)
+    faulthandler.register(number, all_threads=True, chain=False)
     return True
 
 
@@ -286,6 +305,39 @@ def _rcl_message(error: BaseException) -> str:
     return text.removeprefix("failed to initialize rcl: ")
 
 
+SHUTDOWN_GRACE_S = 1.0
+"""How long :func:`spin_once_through_shutdown` waits for the context to go away after a
+failure inside the executor before it calls the failure an error."""
+
+
+def spin_once_through_shutdown(executor: Any, timeout_sec: float | None, logger: Any) -> None:
+    """One ``spin_once``; a failure inside the executor around a signal is a shutdown.
+
+    rclpy's SIGINT/SIGTERM handler shuts the context down from a deferred thread; a message
+    take in flight in the executor can fail first (measured on the controller and on the sim
+    bridge: ``RuntimeError: Unable to convert call argument '0' to Python object`` from
+    ``take_message``, the context still valid for a moment), which ended the process with a
+    traceback and exit code 1 (a ``qddleg jump`` then reported a failed node). After such a
+    failure this waits up to :data:`SHUTDOWN_GRACE_S` for the context to go away and raises
+    ``ExternalShutdownException``; if the context stays valid the failure is logged
+    (throttled) and the node spins on (bad input never crashes a node).
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        executor.spin_once(timeout_sec=timeout_sec)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        raise
+    except Exception as error:  # noqa: BLE001 - classified below
+        deadline = time.monotonic() + SHUTDOWN_GRACE_S
+        while rclpy.ok() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if not rclpy.ok():
+            raise ExternalShutdownException() from None
+        logger.error(f"executor: {error!r}", throttle_duration_sec=1.0)
+
+
 def run_node(
     node_factory: Callable[[], Any],
     args: Sequence[str] | None = None,
@@ -304,8 +356,9 @@ def run_node(
         args: Command-line arguments (``--ros-args ...``); default ``sys.argv``.
         executor_factory: Builds the executor; default a SingleThreadedExecutor. A
             MultiThreadedExecutor is needed for nodes with several callback groups.
-        spin_timeout_s: If given, spin with ``spin_once(timeout_sec=...)`` in a loop instead of
-            ``spin()`` (needed by EventsExecutor, whose ``spin()`` busy-waits).
+        spin_timeout_s: The ``timeout_sec`` of each ``spin_once`` (the node always spins with
+            :func:`spin_once_through_shutdown` in a loop; EventsExecutor needs a timeout, its
+            ``spin()`` busy-waits).
 
     Returns:
         Process exit code (0 on a clean shutdown or after help, 1 if the node could not start,
@@ -332,7 +385,8 @@ def run_node(
     except Exception as error:  # noqa: BLE001 - rclpy's RCLError: arguments rcl cannot parse
         print(f"[qddleg] cannot start: {_rcl_message(error)}", file=sys.stderr)
         return 2
-    stop_with_parent()  # after rclpy.init, so rclpy exists for the handler to shut down
+    stop_with_parent()  # after rclpy.init: its SIGINT then takes rclpy's signal handler
+    dump_stacks_on_signal()
     node = None
     code = 0
     try:
@@ -342,11 +396,8 @@ def run_node(
         node.create_timer(0.2, lambda: None)
         executor = executor_factory() if executor_factory else SingleThreadedExecutor()
         executor.add_node(node)
-        if spin_timeout_s is None:
-            executor.spin()
-        else:
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=spin_timeout_s)
+        while rclpy.ok():
+            spin_once_through_shutdown(executor, spin_timeout_s, node.get_logger())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as error:  # invalid start-up parameters/config

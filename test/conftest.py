@@ -6,6 +6,7 @@ Every ROS process a test starts runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALH
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import signal
@@ -83,6 +84,59 @@ class NodeProcess:
                 self.process.wait(5)
         self._log.close()
         return int(self.process.returncode)
+
+
+def run_node_processes() -> dict[int, str]:
+    """The live qddleg processes of this test run (its ``ROS_DOMAIN_ID``): pid -> command."""
+    domain = f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}".encode()
+    found: dict[int, str] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            command = (entry / "cmdline").read_bytes()
+            if b"qddleg" not in command:
+                continue
+            if (entry / "stat").read_text().rsplit(")", 1)[1].split()[0] == "Z":
+                continue  # exited, not yet reaped by its parent
+            if domain not in (entry / "environ").read_bytes().split(b"\0"):
+                continue
+        except OSError:  # gone meanwhile, or not ours to read
+            continue
+        found[int(entry.name)] = command.replace(b"\0", b" ").decode(errors="replace").strip()
+    return found
+
+
+@pytest.fixture(autouse=True)
+def no_node_left_behind() -> Iterator[None]:
+    """A test that leaves a node of its own running fails itself, and the node is killed.
+
+    One leftover node once disturbed every later test of a CI run: a lockstep controller that
+    kept answering states, holding other tests' bridges and double-serving their services.
+    Before the kill the node gets SIGUSR2 (``faulthandler``: its thread stacks go to its log).
+    Processes that were running before the test (module fixtures, other runs) are left alone.
+    """
+    before = set(run_node_processes())
+    yield
+    deadline = time.monotonic() + 5.0
+    left = {pid: cmd for pid, cmd in run_node_processes().items() if pid not in before}
+    while left and time.monotonic() < deadline:
+        time.sleep(0.1)
+        left = {pid: cmd for pid, cmd in run_node_processes().items() if pid not in before}
+    if not left:
+        return
+    for pid in left:
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGUSR2)
+    time.sleep(0.5)
+    for pid in left:
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+    pytest.fail(
+        "node processes still running 5 s after the test (stacks sent to their logs, then "
+        "killed): " + "; ".join(f"{pid}: {cmd}" for pid, cmd in left.items()),
+        pytrace=False,
+    )
 
 
 @pytest.fixture

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import psutil
 import pytest
@@ -104,6 +106,20 @@ def _alive(pids: list[int]) -> list[int]:
     return alive
 
 
+def _describe(pids: list[int]) -> str:
+    """Command line and kernel state of each process and its threads (why it is still here)."""
+    lines = []
+    for pid in pids:
+        with contextlib.suppress(psutil.Error, OSError):
+            process = psutil.Process(pid)
+            lines.append(f"{pid} {process.status()}: {' '.join(process.cmdline())}")
+            for task in Path(f"/proc/{pid}/task").iterdir():
+                name = (task / "comm").read_text().strip()
+                wchan = (task / "wchan").read_text().strip()
+                lines.append(f"  thread {task.name} {name}: waits in {wchan or '-'}")
+    return "\n".join(lines)
+
+
 def test_sim_set_starts_prefixes_and_stops_on_sigint(tmp_path):
     prefixes = ("[optimiser", "[sim-bridge", "[controller", "[force-logger")
     text, pids = _run_set(tmp_path, signal.SIGINT, wait_for=prefixes + ("optimiser ready",))
@@ -138,9 +154,9 @@ def test_params_files_are_found_from_another_directory(tmp_path, monkeypatch):
 
 def test_nodes_stop_when_the_launcher_is_killed(tmp_path):
     """SIGKILL of ``qddleg bringup`` (no chance to forward anything): the nodes, each in its
-    own session, still stop by their parent-death signal, and the force logger closes its bag
-    cleanly (the signal came twice, once per thread of the dying parent: as SIGINT the second
-    one broke the close in 2 of 6 runs)."""
+    own session, still stop (each watches its parent and sends itself one SIGINT), and the
+    force logger closes its bag cleanly (a kernel parent-death signal came twice, once per
+    thread of the dying parent: as SIGINT the second one broke the close in 2 of 6 runs)."""
     _, pids = _run_set(
         tmp_path, signal.SIGKILL, "--skip", "optimiser", "--skip", "sim-bridge",
         ready=("recording to", "controller: leg"), expect_code=-signal.SIGKILL,
@@ -148,7 +164,7 @@ def test_nodes_stop_when_the_launcher_is_killed(tmp_path):
     deadline = time.monotonic() + 20
     while _alive(pids) and time.monotonic() < deadline:
         time.sleep(0.2)
-    assert _alive(pids) == []
+    assert _alive(pids) == [], _describe(_alive(pids))
     bags = [path.parent for path in (tmp_path / "bags").rglob("metadata.yaml")]
     assert len(bags) == 1  # rosbag2 writes metadata.yaml when the bag is closed
 

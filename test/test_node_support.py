@@ -77,3 +77,61 @@ def test_abandoned_teardown_exits_with_the_nodes_code_and_leaves_the_stacks() ->
         assert result.returncode == code
         assert "exiting anyway" in result.stderr and "Thread" in result.stderr
         assert "not here" not in result.stdout
+
+
+class _FailingExecutor:
+    """An executor whose take fails the way rclpy's does while a signal shuts it down."""
+
+    def __init__(self, on_failure=None) -> None:
+        self.calls = 0
+        self._on_failure = on_failure
+
+    def spin_once(self, timeout_sec=None) -> None:
+        self.calls += 1
+        if self._on_failure is not None:
+            self._on_failure()
+        raise RuntimeError("Unable to convert call argument '0' to Python object")
+
+
+class _Logger:
+    def __init__(self) -> None:
+        self.errors: list[str] = []
+
+    def error(self, text: str, **_: object) -> None:
+        self.errors.append(text)
+
+
+def test_a_failure_inside_the_executor_during_a_shutdown_is_a_clean_stop(monkeypatch) -> None:
+    """The take that fails while the signal thread shuts the context down (seen on the bridge
+    as exit code 1 after a clean jump) ends the spin as a shutdown; the same failure with the
+    context alive is logged and the node spins on."""
+    import threading
+
+    import pytest
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import ExternalShutdownException
+
+    from qddleg_ros import node_support
+
+    context = Context()
+    rclpy.init(context=context)
+    # the spin checks the default context; here it is this test's own
+    monkeypatch.setattr(rclpy, "ok", lambda context_=None: context.ok())
+    try:
+        logger = _Logger()
+        node_support.spin_once_through_shutdown(_FailingExecutor(), 0.0, logger)
+        assert len(logger.errors) == 1 and "Unable to convert" in logger.errors[0]
+        assert context.ok()
+
+        def shut_down_soon() -> None:
+            threading.Timer(0.05, context.try_shutdown).start()
+
+        started = time.monotonic()
+        with pytest.raises(ExternalShutdownException):
+            node_support.spin_once_through_shutdown(
+                _FailingExecutor(shut_down_soon), 0.0, logger)
+        assert time.monotonic() - started < node_support.SHUTDOWN_GRACE_S
+        assert len(logger.errors) == 1  # a shutdown is no error
+    finally:
+        context.try_shutdown()
