@@ -28,6 +28,11 @@ REPO = Path(__file__).resolve().parent.parent
 PYTHON = sys.executable
 
 
+KEPT = REPO / "out" / "bench_realtime_jump"
+"""Where the node logs of failed runs are kept (the runs themselves live in a temporary
+folder that is removed at the end)."""
+
+
 def run_jump(out: Path, timing: str) -> dict:
     summary = out / "summary.json"
     completed = subprocess.run(
@@ -35,6 +40,14 @@ def run_jump(out: Path, timing: str) -> dict:
          "--json", str(summary)],
         cwd=REPO, capture_output=True, text=True, timeout=400, check=False,
     )
+    if not summary.exists() or completed.returncode != 0:
+        KEPT.mkdir(parents=True, exist_ok=True)
+        kept = KEPT / f"{out.name}.nodes.log"
+        log = out / "nodes.log"
+        kept.write_text((log.read_text(errors="replace") if log.exists() else "")
+                        + completed.stdout + completed.stderr)
+        print(f"  ({out.name}: exit code {completed.returncode}, node output kept in {kept})",
+              flush=True)
     if not summary.exists():
         return {"error": (completed.stderr or completed.stdout).strip().splitlines()[-1:]}
     data = json.loads(summary.read_text())

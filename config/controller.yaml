@@ -9,9 +9,9 @@ controller:
     timing: realtime            # realtime | lockstep (bringup sets the bridge's timing here)
     heartbeat_rate_hz: 50.0     # realtime: keeps the bridge's hold alive (its timeout 0.25 s)
     executor: auto              # auto = events (rclpy.experimental.EventsExecutor)
-    realtime_priority: 20       # SCHED_FIFO of the executor thread, below the bridge's 50 (0 = normal
-                                # scheduling; not permitted -> a warning): the supervisor is not
-                                # queued behind the optimiser's solves or other work
+    realtime_priority: 20       # SCHED_FIFO of the executor and middleware threads, below the
+                                # bridge's (0 = normal scheduling; not permitted -> a warning):
+                                # the supervisor is not queued behind the optimiser or other work
     state_timeout_s: 0.25       # no joint state for this long (while the controller runs on
                                 # time): bridge lost -> damping, latched until enable
     auto_enable: true           # enable at the first joint state where enabling is allowed

@@ -14,7 +14,8 @@ sim_bridge:
     gui: false                     # pybullet GUI for a person to watch (needs a display)
     diagnostics_rate_hz: 1.0
     realtime_priority: 50          # realtime: SCHED_FIFO priority of the stepping thread (0 = off;
-                                   # without it p99 jitter is ~10 ms on the loaded 2-core machine)
+                                   # without it p99 jitter is ~10 ms on the loaded 2-core machine);
+                                   # the executor and middleware threads run at 40
     # pybullet backend
     lateral_friction: 1.0          # foot-ground Coulomb friction
     restitution: 0.0               # plastic impacts

@@ -73,6 +73,7 @@ from qddleg_ros.node_support import (
     ParameterSpec,
     declare_parameters,
     run_node,
+    set_middleware_priority,
     set_realtime_priority,
 )
 
@@ -104,8 +105,8 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
                   "rclpy executor: single_threaded, events (rclpy.experimental.EventsExecutor) "
                   "or auto (events)", choices=EXECUTORS, read_only=True),
     ParameterSpec("realtime_priority", 0,
-                  "SCHED_FIFO priority of the executor thread (0 = normal scheduling; needs "
-                  "CAP_SYS_NICE, else a warning)", 0, 99, read_only=True),
+                  "SCHED_FIFO priority of the executor and middleware threads (0 = normal "
+                  "scheduling; needs CAP_SYS_NICE, else a warning)", 0, 99, read_only=True),
     ParameterSpec("state_timeout_s", 0.25,
                   "no joint state for this long (monotonic) while the controller runs on time: "
                   "the bridge is lost -> damping, latched (s)", 1e-3, 60.0),
@@ -273,6 +274,7 @@ class ControllerNode(Node):
         )
         if self._priority > 0:
             set_realtime_priority(self.get_logger(), "executor thread", self._priority)
+            set_middleware_priority(self.get_logger(), self._priority)
         self.get_logger().info(
             f"controller: leg {self.leg.name}, {config.command_mode} mode, "
             f"{'lockstep' if self._lockstep else 'realtime'}, executor {self.executor_kind}"

@@ -77,10 +77,15 @@ from qddleg_ros.node_support import (
     declare_parameters,
     parameter_values,
     run_paced_loop,
+    set_middleware_priority,
     set_realtime_priority,
 )
 
 TIMING_MODES = ("realtime", "lockstep")
+IO_PRIORITY_BELOW_STEPPING = 10
+"""On the wall clock the bridge's executor and middleware threads run at SCHED_FIFO
+``realtime_priority - 10`` (40 in config/sim_bridge.yaml: above the controller's 20, below
+the stepping thread's 50)."""
 
 
 def common_parameters(default_backend: str) -> list[ParameterSpec]:
@@ -111,8 +116,9 @@ def common_parameters(default_backend: str) -> list[ParameterSpec]:
         ParameterSpec("diagnostics_rate_hz", 1.0, "diagnostics publish rate (Hz)", 0.1, 100.0,
                       read_only=True),
         ParameterSpec("realtime_priority", 0,
-                      "realtime: SCHED_FIFO priority of the stepping thread (0 = normal "
-                      "scheduling; needs CAP_SYS_NICE, else a warning)", 0, 99, read_only=True),
+                      "realtime: SCHED_FIFO priority of the stepping thread; the executor "
+                      "and middleware threads run 10 below (0 = normal scheduling; needs "
+                      "CAP_SYS_NICE, else a warning)", 0, 99, read_only=True),
     ]
 
 
@@ -225,6 +231,12 @@ class LegBridgeNode(Node):
             # A short GIL switch interval: the stepping thread gets the GIL back within 0.2 ms
             # when the executor thread runs a callback (default 5 ms).
             sys.setswitchinterval(2e-4)
+            if self._priority > IO_PRIORITY_BELOW_STEPPING:
+                # Commands in: the executor and the middleware threads that deliver the
+                # controller's trajectories and heartbeats, below the stepping thread.
+                io_priority = self._priority - IO_PRIORITY_BELOW_STEPPING
+                set_realtime_priority(self.get_logger(), "executor thread", io_priority)
+                set_middleware_priority(self.get_logger(), io_priority)
             self._thread = threading.Thread(target=self._realtime_loop, daemon=True)
             self._thread.start()
         else:

@@ -32,38 +32,32 @@ Without it a killed ``qddleg jump`` or test run left its nodes running in their 
 burning the two cores the next run needs."""
 
 
-PARENT_POLL_PERIOD_S = 0.1
-"""How often a node started by a launcher checks that the launcher still lives."""
-
-
-def stop_with_parent(environ: dict[str, str] | None = None) -> bool:
-    """Stop this node, as Ctrl-C would, when its launcher dies (even by SIGKILL).
-
-    A daemon thread compares ``os.getppid()`` with the pid in :data:`PARENT_PID_ENVIRONMENT`
-    every :data:`PARENT_POLL_PERIOD_S`; when the launcher is gone (the node was re-parented)
-    it sends this process one SIGINT, so the shutdown takes rclpy's own, tested Ctrl-C path
-    (its signal handler shuts the context down from its own thread; ``run_node`` then closes
-    the node, the force logger its bag). Earlier designs failed on it: ``PR_SET_PDEATHSIG``
-    as SIGINT came twice (once per exiting thread of the parent) and the second one broke the
-    bag's close; as SIGUSR1 whose Python handler called ``rclpy.try_shutdown()`` in the middle
-    of whatever the main thread ran, a controller once stayed alive in CI and disturbed every
-    later test of the run. Does nothing (returns False) unless the variable names a pid; if
-    the launcher is already gone (it died between fork and here) the SIGINT follows at once.
-    """
+def launcher_pid(environ: dict[str, str] | None = None) -> int | None:
+    """The pid in :data:`PARENT_PID_ENVIRONMENT`, or None when no launcher is named."""
     target = os.environ if environ is None else environ
-    expected = target.get(PARENT_PID_ENVIRONMENT, "")
-    if not expected.isdigit():
+    value = target.get(PARENT_PID_ENVIRONMENT, "")
+    return int(value) if value.isdigit() else None
+
+
+def stop_if_launcher_died(parent_pid: int | None) -> bool:
+    """Send this process one SIGTERM when its launcher ``parent_pid`` is gone.
+
+    Called by ``run_node``'s 0.2 s housekeeping timer, in the node's own executor thread: a
+    node re-parented away from its launcher (which died, even by SIGKILL) takes rclpy's own
+    SIGTERM path -- its signal handler shuts the context down from its own thread, the spin
+    ends, ``run_node`` closes the node (the force logger its bag) -- exactly as on ``qddleg
+    bringup``'s SIGTERM. Not the kernel's ``PR_SET_PDEATHSIG``: as SIGINT it came twice (once
+    per exiting thread of the parent) and the second one broke the bag's close; as SIGUSR1 with
+    a Python handler that shut rclpy down from inside whatever the main thread ran, a
+    controller once stayed alive in CI and disturbed every later test. Not a watcher thread
+    either: every Python thread competes for the GIL with the real-time threads. Returns
+    whether the signal was sent.
+    """
+    if parent_pid is None or os.getppid() == parent_pid:
         return False
     import signal
 
-    parent_pid = int(expected)
-
-    def _watch_parent() -> None:
-        while os.getppid() == parent_pid:
-            time.sleep(PARENT_POLL_PERIOD_S)
-        os.kill(os.getpid(), signal.SIGINT)
-
-    threading.Thread(target=_watch_parent, name="qddleg-parent-watch", daemon=True).start()
+    os.kill(os.getpid(), signal.SIGTERM)
     return True
 
 
@@ -377,6 +371,7 @@ def run_node(
         return 2
     apply_local_ros_environment()
     import rclpy
+    from rclpy.clock import Clock, ClockType
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
@@ -385,15 +380,21 @@ def run_node(
     except Exception as error:  # noqa: BLE001 - rclpy's RCLError: arguments rcl cannot parse
         print(f"[qddleg] cannot start: {_rcl_message(error)}", file=sys.stderr)
         return 2
-    stop_with_parent()  # after rclpy.init: its SIGINT then takes rclpy's signal handler
     dump_stacks_on_signal()
+    parent_pid = launcher_pid()
     node = None
+    executor = None
     code = 0
     try:
         node = node_factory()
-        # A periodic no-op timer: a node waiting only on subscriptions sometimes misses
-        # SIGTERM with these wheels; a timer wakes the wait set so shutdown is seen.
-        node.create_timer(0.2, lambda: None)
+        # A periodic housekeeping timer: a node waiting only on subscriptions sometimes misses
+        # SIGTERM with these wheels (a timer wakes the wait set so shutdown is seen), and it
+        # stops the node when its launcher has died. On the steady clock: with use_sim_time a
+        # node's own clock stands still until a bridge publishes /clock.
+        node.create_timer(
+            0.2, lambda: stop_if_launcher_died(parent_pid),
+            clock=Clock(clock_type=ClockType.STEADY_TIME),
+        )
         executor = executor_factory() if executor_factory else SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok():
@@ -423,10 +424,22 @@ def run_node(
         watchdog = threading.Timer(TEARDOWN_TIMEOUT_S, _abandon_teardown, args=(code,))
         watchdog.daemon = True
         watchdog.start()
+        if executor is not None:
+            # Executor first, then the node: an EventsExecutor destroyed (when this frame ends)
+            # while its entities' callbacks are still registered aborts the process ("Destroying
+            # callback manager with callbacks remaining": once, a force logger that had closed
+            # its bag cleanly exited -6).
+            try:
+                if node is not None:
+                    executor.remove_node(node)
+                executor.shutdown(timeout_sec=1.0)
+            except Exception as error:  # noqa: BLE001 - teardown goes on regardless
+                print(f"[qddleg] executor shutdown: {error!r}", file=sys.stderr)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
         watchdog.cancel()
+        del executor  # destroyed here, after its nodes, not in arbitrary order at frame exit
     return code
 
 
@@ -471,6 +484,39 @@ def set_realtime_priority(logger: Any, what: str, priority: int) -> bool:
         return False
     logger.info(f"{what} runs SCHED_FIFO {priority}")
     return True
+
+
+MIDDLEWARE_THREAD_PREFIX = "dds."
+"""Fast DDS names its threads ``dds.shm.<port>``, ``dds.udp.<port>``, ``dds.ev.<n>``, ...: the
+ones that receive a sample and hand it to the executor."""
+
+
+def set_middleware_priority(logger: Any, priority: int) -> int:
+    """Run this process's middleware threads (:data:`MIDDLEWARE_THREAD_PREFIX`) at SCHED_FIFO.
+
+    A real-time executor thread is of no use when the middleware thread that delivers its
+    samples runs at normal priority: with two CPU burners beside the stack, a controller whose
+    executor ran on time saw no joint state for 0.25 s (a false "bridge lost"), and the
+    bridge saw 0.5 s gaps in the controller's 50 Hz heartbeats. These threads only wait and
+    hand samples over; they never spin. Returns how many threads were set (0 when not
+    permitted: a warning, as :func:`set_realtime_priority`).
+    """
+    if priority <= 0:
+        return 0
+    count = 0
+    for task in Path("/proc/self/task").iterdir():
+        try:
+            name = (task / "comm").read_text().strip()
+            if name.startswith(MIDDLEWARE_THREAD_PREFIX):
+                os.sched_setscheduler(int(task.name), os.SCHED_FIFO, os.sched_param(priority))
+                count += 1
+        except FileNotFoundError:
+            continue  # the thread ended meanwhile
+        except (OSError, AttributeError) as error:
+            logger.warning(f"cannot use SCHED_FIFO {priority} for the middleware: {error}")
+            return 0
+    logger.info(f"{count} middleware threads run SCHED_FIFO {priority}")
+    return count
 
 
 def run_paced_loop(

@@ -135,3 +135,27 @@ def test_a_failure_inside_the_executor_during_a_shutdown_is_a_clean_stop(monkeyp
         assert len(logger.errors) == 1  # a shutdown is no error
     finally:
         context.try_shutdown()
+
+
+def test_a_node_whose_launcher_died_sends_itself_one_sigterm() -> None:
+    """The housekeeping check: nothing while the parent is the named launcher, nothing without
+    a launcher, one SIGTERM (rclpy's own shutdown path) once the parent is someone else."""
+    import os
+    import subprocess
+    import sys
+
+    from qddleg_ros.node_support import launcher_pid, stop_if_launcher_died
+
+    assert launcher_pid({"QDDLEG_PARENT_PID": "123"}) == 123
+    assert launcher_pid({"QDDLEG_PARENT_PID": "x"}) is None and launcher_pid({}) is None
+    assert stop_if_launcher_died(None) is False
+    assert stop_if_launcher_died(os.getppid()) is False
+    script = (
+        "import os, signal, sys\n"
+        "from qddleg_ros.node_support import stop_if_launcher_died\n"
+        "signal.signal(signal.SIGTERM, lambda *_: sys.exit(42))\n"
+        "stop_if_launcher_died(os.getppid() + 1)\n"
+        "signal.pause()\n"
+    )
+    completed = subprocess.run([sys.executable, "-c", script], timeout=30)
+    assert completed.returncode == 42

@@ -169,7 +169,7 @@ class ProcessSet:
         env = apply_local_ros_environment(dict(os.environ))
         env["PYTHONUNBUFFERED"] = "1"
         # The node stops when this process dies (it runs in its own session, so a SIGKILL of
-        # ours would otherwise leave it running): node_support.stop_with_parent watches us.
+        # ours would otherwise leave it running): node_support.stop_if_launcher_died.
         env[PARENT_PID_ENVIRONMENT] = str(os.getpid())
         width = max(len(s.name) for s in self.specs)
         process = subprocess.Popen(
