@@ -510,7 +510,7 @@ def set_middleware_priority(logger: Any, priority: int) -> int:
             if name.startswith(MIDDLEWARE_THREAD_PREFIX):
                 os.sched_setscheduler(int(task.name), os.SCHED_FIFO, os.sched_param(priority))
                 count += 1
-        except FileNotFoundError:
+        except (FileNotFoundError, ProcessLookupError):
             continue  # the thread ended meanwhile
         except (OSError, AttributeError) as error:
             logger.warning(f"cannot use SCHED_FIFO {priority} for the middleware: {error}")
