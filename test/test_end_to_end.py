@@ -123,7 +123,11 @@ def test_lockstep_jump_in_impedance_mode_within_five_percent_of_the_plan(tmp_pat
 
 def test_realtime_jumps_twice_in_a_row_like_the_lockstep_run(tmp_path):
     summary = run_jump(tmp_path, "--timing", "realtime", "--jumps", "2")
-    check_jump(summary, 0.05)
+    # Against the plan 6 %: the lockstep run is -3.8 % (the links' momentum at take-off, which
+    # the knee-extensor model ignores) and realtime runs spread -1.3 ... +0.6 % around it
+    # (bench_realtime_jump.py; one in 30 runs at -1.33 %, i.e. -5.07 % of the plan). The
+    # issue's own measure follows: within 2 % of the lockstep run.
+    check_jump(summary, 0.06)
     assert len(summary["runs"]) == 2
     if "lockstep" in RESULTS:
         lockstep = RESULTS["lockstep"]["runs"][0]

@@ -100,6 +100,20 @@ class Probe:
     def heartbeat(self, stamp_s: float = 0.0) -> None:
         self.heartbeats.publish(Header(stamp=time_to_msg(stamp_s)))
 
+    def keep_alive_until(self, predicate, timeout_s: float) -> bool:
+        """Send heartbeats (a live controller) until ``predicate`` holds or time runs out."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.keep_alive(0.02)
+        return bool(predicate())
+
+    def phase(self) -> str | None:
+        """The command phase of the newest diagnostics (None before the first)."""
+        status = self.status()
+        return None if status is None else status["phase"]
+
     def keep_alive(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
         while time.monotonic() < deadline:
@@ -123,6 +137,20 @@ def bridge_args(*extra: str) -> list[str]:
             "-p", "diagnostics_rate_hz:=20.0", *extra]
 
 
+def set_double_parameter(node, node_name: str, name: str, value: float) -> bool:
+    """Set one double parameter of another node through its set_parameters service."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    client = node.create_client(SetParameters, f"{node_name}/set_parameters")
+    assert client.wait_for_service(timeout_sec=20.0)
+    request = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE, double_value=float(value)))])
+    future = client.call_async(request)
+    assert spin_until(node, future.done, 10.0)
+    return bool(future.result().results[0].successful)
+
+
 def call(node, service: str) -> Trigger.Response:
     client = node.create_client(Trigger, service)
     assert client.wait_for_service(timeout_sec=5.0)
@@ -136,7 +164,7 @@ def test_bridge_holds_with_the_gains_it_is_sent_rejects_bad_trajectories_and_tim
 ):
     bridge = start_node("sim-bridge", *bridge_args(
         "-p", "command_timeout_s:=0.3", "-p", "damping_duration_s:=0.5",
-        "-p", "damping_kd:=0.2"))
+        "-p", "damping_kd:=0.2", "-p", "diagnostics_rate_hz:=20.0"))
     probe = Probe(ros_node)
     probe.wait_for_bridge()
     assert spin_until(ros_node, lambda: len(probe.states) > 10, 10.0), bridge.output()
@@ -182,7 +210,8 @@ def test_bridge_holds_with_the_gains_it_is_sent_rejects_bad_trajectories_and_tim
     recent = [msg.wrench for msg in fresh_wrenches()[:20]]
     weight = LEG.total_mass_kg * 9.81
     assert float(np.mean([w.force.z for w in recent])) == pytest.approx(weight, rel=0.02)
-    assert spin_until(ros_node, lambda: probe.status()["phase"] == "active", 5.0)
+    # heartbeats while waiting: silent for command_timeout_s (0.3 s), the bridge would damp
+    assert probe.keep_alive_until(lambda: probe.phase() == "active", 5.0), probe.status()
 
     # --- bad trajectories: rejected, counted, never applied, node keeps running ----------
     before = int(probe.status()["rejected"])
@@ -205,8 +234,8 @@ def test_bridge_holds_with_the_gains_it_is_sent_rejects_bad_trajectories_and_tim
     bad.append(backwards)
     for msg in bad:
         probe.trajectories.publish(msg)
-    assert spin_until(
-        ros_node, lambda: int(probe.status()["rejected"]) >= before + len(bad), 10.0
+    assert probe.keep_alive_until(
+        lambda: int(probe.status()["rejected"]) >= before + len(bad), 10.0
     ), probe.status()
     assert "time_from_start must increase" in probe.status()["last_rejection"]
     assert probe.status()["phase"] == "active"
@@ -271,9 +300,11 @@ def test_trajectories_run_on_the_bridge_clock_and_late_ones_start_whole(start_no
     probe.trajectories.publish(late)
     assert spin_until(ros_node, lambda: probe.status()["late"] == "1", 5.0)
     assert float(probe.status()["max_late_ms"]) >= 300.0
+    # past its 0.2 s from the arrival (which the bridge, not this probe, knows) and held
     assert spin_until(
         ros_node,
-        lambda: probe.states and time_from_msg(probe.states[-1].header.stamp) > now + 0.5,
+        lambda: probe.states and time_from_msg(probe.states[-1].header.stamp) > now + 0.5
+        and probe.states[-1].effort[2] == 0.0,
         10.0,
     )
     efforts_seen = [m.effort[2] for m in probe.states if time_from_msg(m.header.stamp) > now]
@@ -287,8 +318,11 @@ def test_trajectories_run_on_the_bridge_clock_and_late_ones_start_whole(start_no
 def test_lockstep_advances_only_when_answered_and_damps_a_lost_controller(
     start_node, ros_node
 ):
+    # Unanswered, the bridge steps once per lockstep_timeout_s of wall time, and discovery
+    # between it and this probe took 0-3 s (with 1 s, the probe saw 1-4 steps it had not
+    # answered): 60 s until the controller-lost part below sets 1 s.
     bridge = start_node("sim-bridge", *bridge_args(
-        "-p", "timing:=lockstep", "-p", "lockstep_timeout_s:=1.0",
+        "-p", "timing:=lockstep", "-p", "lockstep_timeout_s:=60.0",
         "-p", "publish_rate_hz:=1000.0", "-p", "damping_duration_s:=60.0"))
     probe = Probe(ros_node)
     probe.wait_for_bridge()
@@ -299,6 +333,7 @@ def test_lockstep_advances_only_when_answered_and_damps_a_lost_controller(
     stand = inverse_kinematics(0.0, -LEG.stand_height_m, LEG.thigh.length_m, LEG.shank.length_m)
     probe.trajectories.publish(hold(stand, (30.0, 30.0), (0.5, 0.5)))  # zero stamp: answers
     assert spin_until(ros_node, lambda: len(probe.states) >= initial + 1, 5.0), bridge.output()
+    assert time_from_msg(probe.states[-1].header.stamp) == pytest.approx(1e-3, abs=1e-9)
     for k in range(2, 51):
         stamp = time_from_msg(probe.states[-1].header.stamp)
         probe.heartbeat(stamp)
@@ -321,6 +356,7 @@ def test_lockstep_advances_only_when_answered_and_damps_a_lost_controller(
 
     # the controller answered before and now falls silent: after lockstep_timeout_s of wall
     # time it is lost -- damping at once, and time runs at the wall clock's pace
+    assert set_double_parameter(ros_node, "/sim_bridge", "lockstep_timeout_s", 1.0)
     probe.trajectories.publish(hold(stand, (30.0, 30.0), (0.5, 0.5)))
     silent_since = time.monotonic()
     assert spin_until(ros_node, lambda: probe.status() is not None
