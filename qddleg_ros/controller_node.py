@@ -274,7 +274,10 @@ class ControllerNode(Node):
         )
         if self._priority > 0:
             set_realtime_priority(self.get_logger(), "executor thread", self._priority)
-            set_middleware_priority(self.get_logger(), self._priority)
+            if not self._lockstep:
+                # on the wall clock the threads that deliver its states must not wait behind
+                # ordinary load; lockstep has no deadline to meet
+                set_middleware_priority(self.get_logger(), self._priority)
         self.get_logger().info(
             f"controller: leg {self.leg.name}, {config.command_mode} mode, "
             f"{'lockstep' if self._lockstep else 'realtime'}, executor {self.executor_kind}"
