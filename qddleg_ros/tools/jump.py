@@ -541,10 +541,17 @@ def wait_for_stand(monitor: Monitor, processes: ProcessSet, timeout_s: float) ->
         # leg is
         stuck = phase in ("idle", "stand") and time.monotonic() - asked > STAND_RETRY_S
         if fresh and (phase in ("disabled", "damping") or stuck):
-            reply = monitor.call(
-                names.ENABLE_SERVICE, kind="setbool", data=True, timeout_s=10.0, resend_s=2.0
-            )
-            note = f"enable: {reply.message}"
+            try:
+                reply = monitor.call(
+                    names.ENABLE_SERVICE, kind="setbool", data=True,
+                    timeout_s=max(1.0, min(10.0, deadline - time.monotonic())), resend_s=2.0,
+                )
+                note = f"enable: {reply.message}"
+            except JumpError as error:
+                # a restarted controller's service can stay unreachable for a while (its
+                # killed predecessor's endpoints are still discovered): ask again, with a new
+                # client, within the overall budget
+                note = f"enable not answered yet ({error}); asking again"
             seen = monitor.controller_count()
             asked = time.monotonic()
         if note != last_note or time.monotonic() >= next_print:
