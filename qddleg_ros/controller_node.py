@@ -105,8 +105,9 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
                   "rclpy executor: single_threaded, events (rclpy.experimental.EventsExecutor) "
                   "or auto (events)", choices=EXECUTORS, read_only=True),
     ParameterSpec("realtime_priority", 0,
-                  "SCHED_FIFO priority of the executor and middleware threads (0 = normal "
-                  "scheduling; needs CAP_SYS_NICE, else a warning)", 0, 99, read_only=True),
+                  "SCHED_FIFO priority of the executor thread, and on the wall clock of the "
+                  "middleware threads (0 = normal scheduling; needs CAP_SYS_NICE, else a "
+                  "warning)", 0, 99, read_only=True),
     ParameterSpec("state_timeout_s", 0.25,
                   "no joint state for this long (monotonic) while the controller runs on time: "
                   "the bridge is lost -> damping, latched (s)", 1e-3, 60.0),
