@@ -83,6 +83,8 @@ from qddleg_ros.node_support import (
 
 TIMING_MODES = ("realtime", "lockstep")
 IO_PRIORITY_BELOW_STEPPING = 10
+REAL_TIME_FACTOR_WINDOW_S = 1.0
+"""The diagnostics' ``real_time_factor`` is measured over about this much monotonic time."""
 """On the wall clock the bridge's executor and middleware threads run at SCHED_FIFO
 ``realtime_priority - 10`` (40 in config/sim_bridge.yaml: above the controller's 20, below
 the stepping thread's 50)."""
@@ -215,6 +217,8 @@ class LegBridgeNode(Node):
         self._encoder = StateStreamEncoder(names.GROUND_FRAME)
         self._periods_s: collections.deque[float] = collections.deque(maxlen=5000)
         self._tick_s: collections.deque[float] = collections.deque(maxlen=5000)
+        # (monotonic, backend) time pairs at each diagnostics tick: the real-time factor
+        self._pace_samples: collections.deque[tuple[float, float]] = collections.deque()
         self._priority = int(values["realtime_priority"])
         self.overruns = 0
         self.lockstep_timeouts = 0
@@ -451,9 +455,26 @@ class LegBridgeNode(Node):
             ),
         )
 
+    def _real_time_factor(self) -> float | None:
+        """Backend seconds per monotonic second over the last second or so (None at first).
+
+        1 on the wall clock and for a lost lockstep controller; in answered lockstep the
+        controller's pace (above 1 when it is faster than the wall clock).
+        """
+        now_mono, now_backend = monotonic_s(), self._backend.now_s()
+        samples = self._pace_samples
+        samples.append((now_mono, now_backend))
+        while len(samples) > 2 and now_mono - samples[1][0] >= REAL_TIME_FACTOR_WINDOW_S:
+            samples.popleft()
+        then_mono, then_backend = samples[0]
+        if now_mono - then_mono <= 0.0:
+            return None
+        return (now_backend - then_backend) / (now_mono - then_mono)
+
     def _timing_status(self) -> HealthStatus:
         periods = sorted(self._periods_s)
         ticks = sorted(self._tick_s)
+        factor = self._real_time_factor()
 
         def percentile_ms(values: list[float], fraction: float) -> str:
             if not values:
@@ -471,6 +492,7 @@ class LegBridgeNode(Node):
                 ("lockstep_timeouts", str(self.lockstep_timeouts)),
                 ("controller_lost", str(self._controller_lost)),
                 ("backend_time_s", f"{self._backend.now_s():.6f}"),
+                ("real_time_factor", "n/a" if factor is None else f"{factor:.3f}"),
                 ("publish_period_p50_ms", percentile_ms(periods, 0.5)),
                 ("publish_period_p99_ms", percentile_ms(periods, 0.99)),
                 ("publish_period_max_ms", percentile_ms(periods, 1.0)),

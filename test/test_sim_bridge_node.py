@@ -163,7 +163,7 @@ def test_bridge_holds_with_the_gains_it_is_sent_rejects_bad_trajectories_and_tim
     start_node, ros_node
 ):
     bridge = start_node("sim-bridge", *bridge_args(
-        "-p", "command_timeout_s:=0.3", "-p", "damping_duration_s:=0.5",
+        "-p", "command_timeout_s:=1.0", "-p", "damping_duration_s:=0.5",
         "-p", "damping_kd:=0.2", "-p", "diagnostics_rate_hz:=20.0"))
     probe = Probe(ros_node)
     probe.wait_for_bridge()
@@ -209,8 +209,13 @@ def test_bridge_holds_with_the_gains_it_is_sent_rejects_bad_trajectories_and_tim
         probe.keep_alive(0.05)
     recent = [msg.wrench for msg in fresh_wrenches()[:20]]
     weight = LEG.total_mass_kg * 9.81
-    assert float(np.mean([w.force.z for w in recent])) == pytest.approx(weight, rel=0.02)
-    # heartbeats while waiting: silent for command_timeout_s (0.3 s), the bridge would damp
+    forces = [round(w.force.z, 3) for w in recent]
+    # a CI run once saw 55 % of the weight here: the test process, starved for longer than the
+    # command timeout (then 0.3 s), had sent no heartbeat and the bridge damped. 1 s now, and
+    # the status says so if it happens again.
+    assert probe.status()["stale"] == "0", probe.status()
+    assert float(np.mean(forces)) == pytest.approx(weight, rel=0.02), (forces, probe.status())
+    # heartbeats while waiting: silent for command_timeout_s, the bridge would damp
     assert probe.keep_alive_until(lambda: probe.phase() == "active", 5.0), probe.status()
 
     # --- bad trajectories: rejected, counted, never applied, node keeps running ----------
@@ -364,10 +369,14 @@ def test_lockstep_advances_only_when_answered_and_damps_a_lost_controller(
     assert time.monotonic() - silent_since < 3.0
     assert spin_until(ros_node, lambda: probe.status(": timing")["controller_lost"] == "True",
                       5.0)
-    t0, w0 = time_from_msg(probe.states[-1].header.stamp), time.monotonic()
-    probe.spin_for(1.0)
-    t1, w1 = time_from_msg(probe.states[-1].header.stamp), time.monotonic()
-    assert (t1 - t0) == pytest.approx(w1 - w0, rel=0.3)
+    # the pace as the bridge measures it (backend over monotonic time, the last second): the
+    # probe's own view lags by however many 1 kHz states it has not yet taken in (0.57 once)
+    def real_time_factor() -> float | None:
+        value = probe.status(": timing")["real_time_factor"]
+        return None if value == "n/a" else float(value)
+
+    assert spin_until(ros_node, lambda: real_time_factor() is not None
+                      and abs(real_time_factor() - 1.0) < 0.1, 5.0), probe.status(": timing")
     assert "no answer from the controller" in bridge.output()
     # it answers again: lockstep resumes, and its new trajectory leaves the damping
     probe.trajectories.publish(hold(stand, (30.0, 30.0), (0.5, 0.5)))
