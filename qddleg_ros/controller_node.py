@@ -273,12 +273,15 @@ class ControllerNode(Node):
         self.create_timer(
             1.0 / float(values["diagnostics_rate_hz"]), self._publish_diagnostics, clock=steady
         )
+        # On the wall clock the middleware threads that deliver its states must not wait behind
+        # ordinary load (lockstep has no deadline to meet) -- but only once the bridge is
+        # connected both ways (see _watchdog): a controller whose middleware threads ran at
+        # SCHED_FIFO through its own discovery came up deaf in 4 of 21 restarts during a jump
+        # (no state, plan or service request ever arrived; cause inside Fast DDS not isolated);
+        # 0 of 47 with normal middleware threads at start-up, 15 of them with this deferral.
+        self._middleware_priority_pending = self._priority > 0 and not self._lockstep
         if self._priority > 0:
             set_realtime_priority(self.get_logger(), "executor thread", self._priority)
-            if not self._lockstep:
-                # on the wall clock the threads that deliver its states must not wait behind
-                # ordinary load; lockstep has no deadline to meet
-                set_middleware_priority(self.get_logger(), self._priority)
         self.get_logger().info(
             f"controller: leg {self.leg.name}, {config.command_mode} mode, "
             f"{'lockstep' if self._lockstep else 'realtime'}, executor {self.executor_kind}"
@@ -416,6 +419,9 @@ class ControllerNode(Node):
             if count > self._subscribers:
                 self._reassert("a bridge subscribed")
             self._subscribers = count
+            if self._middleware_priority_pending and count > 0 and self._fresh():
+                self._middleware_priority_pending = False
+                set_middleware_priority(self.get_logger(), self._priority)
 
     def _reassert(self, why: str) -> None:
         """Send the current hold again (start on receipt) once the schedule has ended."""

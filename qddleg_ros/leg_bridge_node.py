@@ -229,6 +229,7 @@ class LegBridgeNode(Node):
         self._lost_at = (0.0, 0.0)  # (monotonic, backend) time when it was lost
         self._running = True
         self._thread: threading.Thread | None = None
+        self._middleware_priority_pending = 0
         with self._lock:
             self._publish_state()
         if self._timing == "realtime":
@@ -240,7 +241,10 @@ class LegBridgeNode(Node):
                 # controller's trajectories and heartbeats, below the stepping thread.
                 io_priority = self._priority - IO_PRIORITY_BELOW_STEPPING
                 set_realtime_priority(self.get_logger(), "executor thread", io_priority)
-                set_middleware_priority(self.get_logger(), io_priority)
+                # The middleware threads follow at the first heartbeat, once the controller is
+                # connected both ways: at SCHED_FIFO through its own discovery a restarted
+                # node could come up deaf (the controller's comment, _watchdog).
+                self._middleware_priority_pending = io_priority
             self._thread = threading.Thread(target=self._realtime_loop, daemon=True)
             self._thread.start()
         else:
@@ -280,7 +284,7 @@ class LegBridgeNode(Node):
         run_paced_loop(
             self._period_s,
             self._timed_tick,
-            lambda: self._running,
+            lambda: self._running and self.context.ok(),
             realtime=self._priority > 0,
             on_overrun=self._count_overrun,
             on_error=self._step_failed,
@@ -366,6 +370,9 @@ class LegBridgeNode(Node):
         with self._lock:
             self._scheduler.heartbeat(monotonic_s())
             self._answered(_stamp_ns(msg.stamp))
+        if self._middleware_priority_pending:
+            priority, self._middleware_priority_pending = self._middleware_priority_pending, 0
+            set_middleware_priority(self.get_logger(), priority)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         del request
@@ -505,7 +512,12 @@ class LegBridgeNode(Node):
         """Stop the real-time loop and release the backend (called by run_node)."""
         self._running = False
         if self._thread is not None:
-            self._thread.join(timeout=2.0)
+            self._thread.join(timeout=5.0)
+            if self._thread.is_alive():
+                # never pull the backend (pybullet, the buses) from under a running step
+                self.get_logger().error("the stepping thread did not stop within 5 s; the "
+                                        "backend is left open")
+                return
         with self._lock:
             try:
                 self._backend.close()

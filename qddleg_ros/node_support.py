@@ -75,6 +75,8 @@ def dump_stacks_on_signal() -> bool:
     if number is None or threading.current_thread() is not threading.main_thread():
         return False
     faulthandler.register(number, all_threads=True, chain=False)
+    # and a crash (SIGSEGV, SIGABRT, ...) leaves every thread's Python stack in the log
+    faulthandler.enable(file=sys.stderr, all_threads=True)
     return True
 
 

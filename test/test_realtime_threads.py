@@ -46,21 +46,34 @@ def _check(node, marker: str, main_priority: int, dds_priority: int) -> dict:
     return threads
 
 
-def test_controller_executor_and_middleware_threads_run_fifo(start_node):
+def _middleware(pid: int) -> list[tuple[str, int, int]]:
+    return [t for t in _threads(pid).values() if t[0].startswith("dds.")]
+
+
+def test_middleware_threads_run_fifo_once_controller_and_bridge_are_connected(start_node):
+    """Executor threads at SCHED_FIFO from the start; the middleware threads only once the
+    node is connected both ways (raised through its own discovery, a restarted controller
+    came up deaf in 4 of 21 restarts)."""
     controller = start_node(
         "controller", "--ros-args", "--params-file", str(config_path("controller.yaml")),
         "-p", f"leg_description:={config_path('leg_knee_extensor.yaml')}",
     )
-    _check(controller, "middleware threads run SCHED_FIFO 20", 20, 20)
+    assert wait_for(lambda: "executor thread runs SCHED_FIFO 20" in controller.output()
+                    or "cannot use SCHED_FIFO" in controller.output(), 30.0), controller.output()
+    if "cannot use SCHED_FIFO" in controller.output():
+        pytest.skip("SCHED_FIFO is not permitted here")
+    assert wait_for(lambda: "controller: leg" in controller.output(), 30.0)
+    alone = _middleware(controller.process.pid)
+    assert len(alone) >= 4 and all(t[1] == os.SCHED_OTHER for t in alone), alone
+    assert "middleware threads run" not in controller.output()
 
-
-def test_bridge_receives_commands_at_fifo_below_its_stepping_thread(start_node):
     bridge = start_node(
         "sim-bridge", "--ros-args", "-p", "backend:=fake", "-p", "timing:=realtime",
         "-p", "realtime_priority:=50",
     )
     assert wait_for(lambda: "stepping thread runs SCHED_FIFO 50" in bridge.output(), 30.0), (
         bridge.output())
+    _check(controller, "middleware threads run SCHED_FIFO 20", 20, 20)
     threads = _check(bridge, "middleware threads run SCHED_FIFO 40", 40, 40)
     assert sum(1 for _, policy, priority in threads.values()
                if (policy, priority) == (os.SCHED_FIFO, 50)) == 1  # the stepping thread only
