@@ -15,26 +15,55 @@ and ``positions`` out. The controller's heartbeat (``/qddleg/controller_heartbea
 JointTrajectory layout of a :class:`~qddleg_core.plan.JumpPlan` (``/qddleg/jump_plan``):
 ``joint_names = ["rail", "hip", "knee"]``; each point carries ``positions = [z, q_hip, q_knee]``,
 ``velocities = [z_dot, q_hip_dot, q_knee_dot]``, ``effort = [F_z, tau_hip, tau_knee]`` and
-``time_from_start``. Everything scalar about the plan (take-off height and speed, apex, stance
-time, peak force) is derived from the points, so nothing rides outside the standard message.
+``time_from_start``. Take-off height and speed, stance time and peak force follow from the
+points; what does not -- the model, the limits solved with, the predicted apex (for the
+detailed leg the apex of the centre of mass with the take-off configuration frozen, not the
+hip's h_to + v_to^2 / 2g), the solver's outcome and the warm-start data -- rides on the
+companion topic ``/qddleg/jump_plan_info``.
+
+``/qddleg/jump_plan_info`` is a ``std_msgs/String`` holding one JSON object (the way
+``/robot_description`` carries the URDF), latched with the plan's QoS::
+
+    {"schema": "qddleg/jump_plan_info", "version": 1,
+     "plan_stamp": {"sec": 12, "nanosec": 500000000},   # the plan's header.stamp: the key
+     "model": "detailed_leg",                            # or "knee_extensor"
+     "predicted_apex_m": 0.912, "h_to_m": 0.25, "v_to_m_s": 3.1, "stance_time_s": 0.08,
+     "node_count": 50,
+     "limits": {"tau_max_nm": 9.7, "omega_max_rad_s": 37.0,   # the knee's, as JumpPlan's
+                "joints": {"hip": {"peak_torque_nm": ..., "speed_limit_rad_s": ...,
+                                   "stall_torque_nm": ... | null,      # null: a box
+                                   "no_load_speed_rad_s": ... | null,
+                                   "gear_ratio": ... | null},          # null: effective
+                           "knee": {...}}},
+     "solver": {"status": "Solve_Succeeded", "iterations": 31, "solve_time_s": 0.2},
+     "extras": {"z0": ..., "alpha_1": ..., ..., "stance_time_s": ..., "node_count": ...}}
+
+Numbers are finite (``NaN``/``Infinity`` are refused), unknown keys are ignored (later
+versions may add some), another ``version`` is refused. :class:`PlanPairing` is the one place
+that pairs a plan with its info (by the exact stamp, in either arrival order); a plan whose
+info has not arrived is used as before -- model unknown, ``h_max`` = h_to + v_to^2 / 2g of
+its last point -- and described as soon as the info comes.
 """
 
 from __future__ import annotations
 
+import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from std_msgs.msg import Header, String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from qddleg_core import ACTUATED_JOINT_NAMES, JOINT_NAMES
 from qddleg_core.errors import CommandError
-from qddleg_core.plan import JumpPlan
+from qddleg_core.plan import JointLimits, JumpPlan, PlanInfo
 from qddleg_core.recording.cdr import (
     JointStateEncoder,
     WrenchStampedEncoder,
@@ -43,6 +72,7 @@ from qddleg_core.recording.cdr import (
 )
 from qddleg_core.records import HealthStatus, LegState, WrenchSample
 from qddleg_core.trajectory import SetpointTrajectory
+from qddleg_msgs_py.names import JUMP_PLAN_INFO_TOPIC
 
 
 class MessageError(ValueError):
@@ -428,12 +458,18 @@ def jump_plan_to_msg(plan: JumpPlan, stamp_s: float = 0.0) -> JointTrajectory:
     return msg
 
 
-def jump_plan_from_msg(msg: JointTrajectory) -> JumpPlan:
-    """trajectory_msgs/JointTrajectory to a JumpPlan (scalars derived from the last point).
+def jump_plan_from_msg(msg: JointTrajectory, info: PlanInfo | None = None) -> JumpPlan:
+    """trajectory_msgs/JointTrajectory to a JumpPlan, described by ``info`` if given.
+
+    Without ``info`` the scalars are derived from the last point: ``h_max_m`` is the hip's
+    h_to + v_to^2 / 2g (the knee-extensor apex; a detailed-leg plan's predicted apex is lower)
+    and the model and limits are unknown (``model == ""``). Consumers pair plans with their
+    info through :class:`PlanPairing`.
 
     Raises:
         MessageError: wrong joints, fewer than two points, ragged or non-finite points,
-            or times that do not increase.
+            or times that do not increase; an ``info`` of another stamp or that does not
+            describe these points.
     """
     names = list(msg.joint_names)
     if sorted(names) != sorted(JOINT_NAMES):
@@ -458,7 +494,7 @@ def jump_plan_from_msg(msg: JointTrajectory) -> JumpPlan:
         if not np.all(np.isfinite(values)):
             raise MessageError(f"plan {label} hold a non-finite value")
     h_to, v_to = float(position[-1, 0]), float(velocity[-1, 0])
-    return JumpPlan(
+    plan = JumpPlan(
         time_s=time_s,
         z_m=position[:, 0],
         z_dot_m_s=velocity[:, 0],
@@ -476,6 +512,321 @@ def jump_plan_from_msg(msg: JointTrajectory) -> JumpPlan:
         success=True,
         status="received",
     )
+    if info is None:
+        return plan
+    key = stamp_ns(msg.header.stamp)
+    if info.plan_stamp_ns != key:
+        raise MessageError(f"plan info is for stamp {info.plan_stamp_ns} ns, the plan's is {key}")
+    reason = info.mismatch(plan)
+    if reason:
+        raise MessageError(f"plan info does not describe the plan: {reason}")
+    return info.describe(plan)
+
+
+def stamp_ns(stamp: Any) -> int:
+    """builtin_interfaces/Time (rclpy or rosbags) to integer nanoseconds (exact)."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+# --- jump plan info ------------------------------------------------------------------------
+
+PLAN_INFO_SCHEMA = "qddleg/jump_plan_info"
+"""The ``schema`` of a ``/qddleg/jump_plan_info`` JSON object."""
+PLAN_INFO_VERSION = 1
+"""Its ``version``; another is refused (keys may be added within a version, never changed)."""
+
+_JOINT_LIMIT_KEYS = ("peak_torque_nm", "speed_limit_rad_s")
+_OPTIONAL_JOINT_LIMIT_KEYS = ("stall_torque_nm", "no_load_speed_rad_s", "gear_ratio")
+
+
+def _finite(value: Any, where: str, *, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MessageError(f"plan info {where} must be a number, not {value!r}")
+    number = float(value)
+    if not math.isfinite(number):
+        raise MessageError(f"plan info {where} must be finite, not {value!r}")
+    if positive and number <= 0.0:
+        raise MessageError(f"plan info {where} must be > 0, not {value!r}")
+    return number
+
+
+def _integer(value: Any, where: str, minimum: int = 0) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise MessageError(f"plan info {where} must be an integer >= {minimum}, not {value!r}")
+    return int(value)
+
+
+def _mapping(data: Mapping[str, Any], key: str, where: str = "") -> Mapping[str, Any]:
+    value = data.get(key)
+    if not isinstance(value, Mapping):
+        raise MessageError(f"plan info {where}{key} must be a JSON object, not {value!r}")
+    return value
+
+
+def _text(data: Mapping[str, Any], key: str, where: str = "", allow_empty: bool = False) -> str:
+    value = data.get(key)
+    if not isinstance(value, str) or (not value and not allow_empty):
+        raise MessageError(f"plan info {where}{key} must be a non-empty string, not {value!r}")
+    return value
+
+
+def plan_info_to_mapping(info: PlanInfo) -> dict[str, Any]:
+    """The JSON object of ``/qddleg/jump_plan_info`` (layout in the module docstring)."""
+    seconds, nanoseconds = divmod(int(info.plan_stamp_ns), 1_000_000_000)
+    joints = {
+        name: {
+            "peak_torque_nm": limits.peak_torque_nm,
+            "speed_limit_rad_s": limits.speed_limit_rad_s,
+            "stall_torque_nm": limits.stall_torque_nm,
+            "no_load_speed_rad_s": limits.no_load_speed_rad_s,
+            "gear_ratio": limits.gear_ratio,
+        }
+        for name, limits in info.joint_limits.items()
+    }
+    return {
+        "schema": PLAN_INFO_SCHEMA,
+        "version": PLAN_INFO_VERSION,
+        "plan_stamp": {"sec": seconds, "nanosec": nanoseconds},
+        "model": info.model,
+        "predicted_apex_m": info.predicted_apex_m,
+        "h_to_m": info.h_to_m,
+        "v_to_m_s": info.v_to_m_s,
+        "stance_time_s": info.stance_time_s,
+        "node_count": info.node_count,
+        "limits": {
+            "tau_max_nm": info.tau_max_nm,
+            "omega_max_rad_s": info.omega_max_rad_s,
+            "joints": joints,
+        },
+        "solver": {
+            "status": info.status,
+            "iterations": info.iterations,
+            "solve_time_s": info.solve_time_s,
+        },
+        "extras": dict(info.extras),
+    }
+
+
+def _joint_limits_from_mapping(data: Mapping[str, Any], joint: str) -> JointLimits:
+    where = f"limits.joints.{joint}."
+    values = {key: _finite(data.get(key), where + key, positive=True) for key in _JOINT_LIMIT_KEYS}
+    optional: dict[str, float | None] = {}
+    for key in _OPTIONAL_JOINT_LIMIT_KEYS:
+        value = data.get(key)
+        optional[key] = None if value is None else _finite(value, where + key, positive=True)
+    if (optional["stall_torque_nm"] is None) != (optional["no_load_speed_rad_s"] is None):
+        raise MessageError(
+            f"plan info {where}stall_torque_nm and no_load_speed_rad_s: both or neither"
+        )
+    return JointLimits(**values, **optional)  # type: ignore[arg-type]
+
+
+def plan_info_from_mapping(data: Any) -> PlanInfo:
+    """A validated PlanInfo from the decoded JSON object.
+
+    Raises:
+        MessageError: not an object, another schema or version, a missing key, a value of
+            the wrong type, a non-finite or out-of-range number.
+    """
+    if not isinstance(data, Mapping):
+        raise MessageError(f"plan info must be a JSON object, not {type(data).__name__}")
+    if data.get("schema") != PLAN_INFO_SCHEMA:
+        raise MessageError(f"plan info schema {data.get('schema')!r} is not {PLAN_INFO_SCHEMA!r}")
+    if data.get("version") != PLAN_INFO_VERSION:
+        raise MessageError(
+            f"plan info version {data.get('version')!r} is not {PLAN_INFO_VERSION} (the one "
+            "this build reads)"
+        )
+    stamp = _mapping(data, "plan_stamp")
+    seconds = _integer(stamp.get("sec"), "plan_stamp.sec")
+    nanoseconds = _integer(stamp.get("nanosec"), "plan_stamp.nanosec")
+    if nanoseconds >= 1_000_000_000:
+        raise MessageError(f"plan info plan_stamp.nanosec {nanoseconds} is not below 1e9")
+    limits = _mapping(data, "limits")
+    joints = _mapping(limits, "joints", "limits.")
+    if sorted(joints) != sorted(ACTUATED_JOINT_NAMES):
+        raise MessageError(
+            f"plan info limits.joints names {sorted(joints)}, not {list(ACTUATED_JOINT_NAMES)}"
+        )
+    joint_limits = {}
+    for joint in ACTUATED_JOINT_NAMES:
+        entry = joints[joint]
+        if not isinstance(entry, Mapping):
+            raise MessageError(f"plan info limits.joints.{joint} must be a JSON object")
+        joint_limits[joint] = _joint_limits_from_mapping(entry, joint)
+    solver = _mapping(data, "solver")
+    extras = _mapping(data, "extras")
+    return PlanInfo(
+        plan_stamp_ns=seconds * 1_000_000_000 + nanoseconds,
+        model=_text(data, "model"),
+        predicted_apex_m=_finite(data.get("predicted_apex_m"), "predicted_apex_m"),
+        h_to_m=_finite(data.get("h_to_m"), "h_to_m"),
+        v_to_m_s=_finite(data.get("v_to_m_s"), "v_to_m_s"),
+        stance_time_s=_finite(data.get("stance_time_s"), "stance_time_s", positive=True),
+        node_count=_integer(data.get("node_count"), "node_count", minimum=2),
+        tau_max_nm=_finite(limits.get("tau_max_nm"), "limits.tau_max_nm", positive=True),
+        omega_max_rad_s=_finite(
+            limits.get("omega_max_rad_s"), "limits.omega_max_rad_s", positive=True
+        ),
+        joint_limits=joint_limits,
+        status=_text(solver, "status", "solver.", allow_empty=True),
+        iterations=_integer(solver.get("iterations"), "solver.iterations"),
+        solve_time_s=_finite(solver.get("solve_time_s"), "solver.solve_time_s"),
+        extras={
+            str(key): _finite(value, f"extras.{key}") for key, value in extras.items()
+        },
+    )
+
+
+def _refuse_constant(token: str) -> float:
+    raise MessageError(f"plan info holds {token}: numbers must be finite")
+
+
+def jump_plan_info_to_msg(info: PlanInfo) -> String:
+    """PlanInfo to the std_msgs/String of ``/qddleg/jump_plan_info``.
+
+    Raises:
+        MessageError: a non-finite number (the JSON would not be standard).
+    """
+    try:
+        text = json.dumps(plan_info_to_mapping(info), allow_nan=False, sort_keys=False)
+    except ValueError as error:
+        raise MessageError(f"plan info not encodable: {error}") from None
+    return String(data=text)
+
+
+def jump_plan_info_from_msg(msg: Any) -> PlanInfo:
+    """A std_msgs/String of ``/qddleg/jump_plan_info`` (rclpy or rosbags) to a PlanInfo.
+
+    Raises:
+        MessageError: not JSON, or a JSON object that does not fit (see
+            :func:`plan_info_from_mapping`).
+    """
+    try:
+        data = json.loads(str(msg.data), parse_constant=_refuse_constant)
+    except MessageError:
+        raise
+    except (ValueError, TypeError, RecursionError) as error:
+        raise MessageError(f"plan info is not JSON: {error}") from None
+    return plan_info_from_mapping(data)
+
+
+def jump_plan_to_msgs(plan: JumpPlan, stamp_s: float = 0.0) -> tuple[JointTrajectory, String]:
+    """The plan and its info, stamped alike (publish the info first: see PlanPairing).
+
+    Raises:
+        MessageError: the plan's scalars are not finite (a failed solve is not published).
+    """
+    msg = jump_plan_to_msg(plan, stamp_s)
+    return msg, jump_plan_info_to_msg(PlanInfo.of_plan(plan, stamp_ns(msg.header.stamp)))
+
+
+@dataclass(frozen=True)
+class PlanUpdate:
+    """A plan for a consumer, from :class:`PlanPairing`.
+
+    Attributes:
+        plan: The plan; described (model, limits, predicted apex) if ``described``.
+        stamp_ns: The plan message's header stamp (ns).
+        described: Whether its info was paired with it.
+        redescribed: The same plan as the previous update, now described (a consumer that
+            took the undescribed one may swap it in place).
+        note: Why the plan is not described ('' when it is), for the consumer's log.
+    """
+
+    plan: JumpPlan
+    stamp_ns: int
+    described: bool
+    redescribed: bool = False
+    note: str = ""
+
+
+class PlanPairing:
+    """The one pairing of ``/qddleg/jump_plan`` with ``/qddleg/jump_plan_info``, by stamp.
+
+    Feed it every message of both topics in arrival order (rclpy messages, or rosbags ones
+    read from a bag). The two latched topics reach a subscriber in either order: an info
+    arriving first waits for its plan (the last few are kept); a plan arriving first is
+    returned at once undescribed (today's behaviour: model unknown, ``h_max`` from take-off,
+    with a note to log) and again, described, when its info arrives. An info is used only for
+    the plan of its exact stamp and only if its take-off values and node count agree with the
+    points. Not thread-safe: call it from one callback group.
+    """
+
+    KEPT_INFOS = 4
+    """Infos kept while waiting for their plans."""
+
+    def __init__(self) -> None:
+        self._plan: tuple[int, JumpPlan] | None = None
+        self._current: PlanUpdate | None = None
+        self._infos: dict[int, PlanInfo] = {}
+
+    @property
+    def current(self) -> PlanUpdate | None:
+        """The latest update (None before the first valid plan)."""
+        return self._current
+
+    def add_plan(self, msg: Any) -> PlanUpdate:
+        """A plan message arrived.
+
+        Raises:
+            MessageError: the plan does not fit the contract (see :func:`jump_plan_from_msg`);
+                the previous plan stays current.
+        """
+        plan = jump_plan_from_msg(msg)
+        key = stamp_ns(msg.header.stamp)
+        self._plan = (key, plan)
+        info = self._infos.get(key)
+        if info is None:
+            note = (
+                f"no {JUMP_PLAN_INFO_TOPIC} for this plan (stamp {key} ns) yet: model and "
+                "limits unknown, apex taken as the hip's h_to + v_to^2/2g"
+            )
+            update = PlanUpdate(plan, key, described=False, note=note)
+        else:
+            reason = info.mismatch(plan)
+            if reason:
+                self._infos.pop(key, None)
+                update = PlanUpdate(
+                    plan, key, described=False, note=f"plan info refused: {reason}"
+                )
+            else:
+                update = PlanUpdate(info.describe(plan), key, described=True)
+        self._current = update
+        return update
+
+    def add_info(self, msg: Any) -> PlanUpdate | None:
+        """An info message arrived; returns the described plan when it completes the current
+        one (None when it waits for its plan, or repeats what was already applied).
+
+        Raises:
+            MessageError: malformed info, or an info of the current plan's stamp that does not
+                describe it; nothing is stored then.
+        """
+        info = jump_plan_info_from_msg(msg)
+        current = self._current
+        if self._plan is not None and self._plan[0] == info.plan_stamp_ns:
+            key, plan = self._plan
+            reason = info.mismatch(plan)
+            if reason:
+                raise MessageError(f"plan info for stamp {key} ns refused: {reason}")
+            repeated = (
+                current is not None and current.described and self._infos.get(key) == info
+            )
+            self._remember(info)
+            if repeated:
+                return None  # the same info again (a re-delivered latched sample)
+            update = PlanUpdate(info.describe(plan), key, described=True, redescribed=True)
+            self._current = update
+            return update
+        self._remember(info)
+        return None
+
+    def _remember(self, info: PlanInfo) -> None:
+        self._infos.pop(info.plan_stamp_ns, None)
+        self._infos[info.plan_stamp_ns] = info
+        while len(self._infos) > self.KEPT_INFOS:
+            self._infos.pop(next(iter(self._infos)))
 
 
 # --- diagnostics ---------------------------------------------------------------------------

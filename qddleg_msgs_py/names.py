@@ -9,6 +9,10 @@ JOINT_TRAJECTORY_TOPIC = "/qddleg/joint_trajectory"
 CONTROLLER_HEARTBEAT_TOPIC = "/qddleg/controller_heartbeat"
 """std_msgs/Header: the controller is alive and has processed the joint state of this stamp."""
 JUMP_PLAN_TOPIC = "/qddleg/jump_plan"
+"""trajectory_msgs/JointTrajectory: the plan's nodes (rail, hip, knee); latched."""
+JUMP_PLAN_INFO_TOPIC = "/qddleg/jump_plan_info"
+"""std_msgs/String (JSON): the plan's model, limits, predicted apex, solver outcome and warm
+start, paired with the plan by its header stamp; latched (conversions.PlanPairing)."""
 CONTROLLER_STATE_TOPIC = "/qddleg/controller_state"
 JUMP_METRICS_TOPIC = "/qddleg/jump_metrics"
 DIAGNOSTICS_TOPIC = "/diagnostics"
@@ -34,6 +38,7 @@ __all__ = [
     "JOINT_TRAJECTORY_TOPIC",
     "CONTROLLER_HEARTBEAT_TOPIC",
     "JUMP_PLAN_TOPIC",
+    "JUMP_PLAN_INFO_TOPIC",
     "CONTROLLER_STATE_TOPIC",
     "JUMP_METRICS_TOPIC",
     "DIAGNOSTICS_TOPIC",

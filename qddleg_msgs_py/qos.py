@@ -21,7 +21,9 @@
   missed had to be repaired first, and no new state reached the controller for another
   0.25 s, which it took for a lost bridge. A best-effort reader matches the reliable writer
   and gets the next sample at once.
-* The jump plan: reliable, transient-local, depth 1, so a late subscriber gets the current plan.
+* The jump plan and its info (``/qddleg/jump_plan``, ``/qddleg/jump_plan_info``): reliable,
+  transient-local, depth 1, so a late subscriber gets the current plan and its description
+  (:data:`PLAN_INFO_QOS` is :data:`PLAN_QOS`: the pair is latched alike).
 * Status topics (controller state, metrics, diagnostics): reliable, volatile, depth 10.
 * Recorders subscribe with :data:`RECORDER_QOS` (reliable, depth 1000).
 """
@@ -69,6 +71,8 @@ PLAN_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+PLAN_INFO_QOS = PLAN_QOS
+"""The plan info is latched exactly as the plan (one profile: they cannot drift apart)."""
 STATUS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=10,

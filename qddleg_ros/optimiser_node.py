@@ -12,6 +12,12 @@ stand's controller accepts).
   then).
 * Topic ``/qddleg/jump_plan`` (trajectory_msgs/JointTrajectory, transient-local reliable): the
   latest plan (joints rail/hip/knee; see :mod:`qddleg_msgs_py.conversions`).
+* Topic ``/qddleg/jump_plan_info`` (std_msgs/String JSON, latched alike): the plan's model,
+  limits (the knee-extensor box, or per joint the motor line through the gear ratio), predicted
+  apex, solver outcome and warm-start data, keyed by the plan's stamp. Published *before* the
+  plan of every successful solve: a live subscriber then holds the info when the plan arrives
+  and takes the plan once, described; a late joiner gets both latched samples in either order
+  and :class:`~qddleg_msgs_py.conversions.PlanPairing` pairs them by stamp.
 * Topic ``/diagnostics`` at 1 Hz.
 * Parameters: every :class:`~qddleg_core.optimisation.knee_extensor.KneeExtensorConfig` field,
   ``tau_max`` (N m) and ``omega_max`` (rad/s) being the effective, after-gear limits; invalid
@@ -26,6 +32,7 @@ and diagnostics stay responsive during a solve.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import threading
 import time
@@ -36,21 +43,32 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from qddleg_core.errors import ConfigError
 from qddleg_core.leg import LegDescription, load_leg_description, resolve_leg_path
-from qddleg_core.optimisation.detailed_leg import DetailedLegOptimiser
+from qddleg_core.optimisation.detailed_leg import (
+    _HUGE,  # ActuatorLimits' documented stand-in for an inactive voltage line
+    ActuatorLimits,
+    DetailedLegOptimiser,
+)
 from qddleg_core.optimisation.knee_extensor import (
     SERVICE_PARAMETERS,
     KneeExtensorConfig,
     KneeExtensorOptimiser,
 )
+from qddleg_core.plan import JointLimits, JumpPlan
 from qddleg_core.records import HealthStatus
-from qddleg_msgs_py.conversions import diagnostics_to_msg, jump_plan_to_msg
-from qddleg_msgs_py.names import DIAGNOSTICS_TOPIC, JUMP_PLAN_TOPIC, OPTIMISE_SERVICE
-from qddleg_msgs_py.qos import PLAN_QOS, STATUS_QOS
+from qddleg_msgs_py.conversions import MessageError, diagnostics_to_msg, jump_plan_to_msgs
+from qddleg_msgs_py.names import (
+    DIAGNOSTICS_TOPIC,
+    JUMP_PLAN_INFO_TOPIC,
+    JUMP_PLAN_TOPIC,
+    OPTIMISE_SERVICE,
+)
+from qddleg_msgs_py.qos import PLAN_INFO_QOS, PLAN_QOS, STATUS_QOS
 from qddleg_ros.node_support import ParameterSpec, declare_parameters, parameter_values, run_node
 
 NODE_NAME = "optimiser"
@@ -196,8 +214,41 @@ def build_optimiser(
     return KneeExtensorOptimiser(config)
 
 
+def _joint_limits(limits: ActuatorLimits, gear_ratio: float | None) -> JointLimits:
+    """The detailed optimiser's NLP limits of one joint as the plan records them."""
+    line = limits.stall_torque_nm < _HUGE
+    return JointLimits(
+        peak_torque_nm=float(limits.peak_torque_nm),
+        speed_limit_rad_s=float(limits.speed_limit_rad_s),
+        stall_torque_nm=float(limits.stall_torque_nm) if line else None,
+        no_load_speed_rad_s=float(limits.no_load_speed_rad_s) if line else None,
+        gear_ratio=gear_ratio,
+    )
+
+
+def describe_plan(
+    plan: JumpPlan,
+    model: str,
+    optimiser: KneeExtensorOptimiser | DetailedLegOptimiser,
+    config: KneeExtensorConfig,
+) -> JumpPlan:
+    """``plan`` with its model and the limits it was solved with (what the info carries).
+
+    knee_extensor: the box ``tau_max`` / ``omega_max`` on both joints (effective limits, no
+    gear ratio); detailed_leg: each joint's motor line through the gear ratio (the limits
+    :meth:`DetailedLegOptimiser.limits_for` gives the solve).
+    """
+    if isinstance(optimiser, DetailedLegOptimiser):
+        ratio, hip, knee = optimiser.limits_for()
+        limits = {"hip": _joint_limits(hip, ratio), "knee": _joint_limits(knee, ratio)}
+    else:
+        box = JointLimits(config.tau_max_nm, config.omega_max_rad_s)
+        limits = {"hip": box, "knee": box}
+    return dataclasses.replace(plan, model=model, joint_limits=limits)
+
+
 class OptimiserNode(Node):
-    """Serves ``/qddleg/optimise`` and publishes ``/qddleg/jump_plan``."""
+    """Serves ``/qddleg/optimise`` and publishes ``/qddleg/jump_plan`` with its info."""
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
@@ -216,6 +267,7 @@ class OptimiserNode(Node):
         self._last_error = ""
         self._solve_group = MutuallyExclusiveCallbackGroup()
         self._plan_publisher = self.create_publisher(JointTrajectory, JUMP_PLAN_TOPIC, PLAN_QOS)
+        self._info_publisher = self.create_publisher(String, JUMP_PLAN_INFO_TOPIC, PLAN_INFO_QOS)
         self._diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, STATUS_QOS)
         self.create_service(
             Trigger, OPTIMISE_SERVICE, self._on_optimise, callback_group=self._solve_group
@@ -266,8 +318,17 @@ class OptimiserNode(Node):
             return False, json.dumps(
                 {"error": self._last_error, "status": plan.status, "iterations": plan.iterations}
             )
+        plan = describe_plan(plan, self._model_name, self._optimiser, config)
+        try:
+            plan_msg, info_msg = jump_plan_to_msgs(plan, self._now_s())
+        except MessageError as error:  # a non-finite scalar of a "successful" solve
+            self._failures += 1
+            self._last_error = f"plan not publishable: {error}"
+            self.get_logger().error(self._last_error)
+            return False, json.dumps({"error": self._last_error, "status": plan.status})
         self._last_error = ""
-        self._plan_publisher.publish(jump_plan_to_msg(plan, self._now_s()))
+        self._info_publisher.publish(info_msg)  # first: see the module docstring
+        self._plan_publisher.publish(plan_msg)
         summary = plan.summary()
         summary["model"] = self._model_name
         for key in ("warm_started", "cold_checked"):  # how this optimum was found (issue 12)
