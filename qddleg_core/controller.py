@@ -541,6 +541,22 @@ class JumpController:
         self.plan_refusal = ""
         return None
 
+    def describe_plan(self, plan: JumpPlan) -> bool:
+        """Swap in ``plan`` if it is the loaded plan with its description added (the same
+        nodes; the model, limits and predicted apex arrived after the points). Allowed in
+        every phase: nothing executed changes. Returns whether it was swapped in."""
+        loaded = self.plan
+        if loaded is None or loaded.node_count != plan.node_count:
+            return False
+        for name in (
+            "time_s", "z_m", "z_dot_m_s", "force_z_n", "hip_position_rad", "hip_velocity_rad_s",
+            "hip_torque_nm", "knee_position_rad", "knee_velocity_rad_s", "knee_torque_nm",
+        ):
+            if not np.array_equal(getattr(loaded, name), getattr(plan, name)):
+                return False
+        self.plan = plan
+        return True
+
     def enable_refusal(self) -> str | None:
         """Why enabling is refused now (None if the leg may be enabled)."""
         state = self._last_state

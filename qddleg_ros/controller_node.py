@@ -5,8 +5,11 @@ Topics:
 
 * subscribes ``/joint_states`` (rail, hip, knee; one supervisor step per state),
   ``/qddleg/wrench`` (with ``use_wrench``: every sample feeds the shared contact detector) and
-  ``/qddleg/jump_plan`` (transient-local: the optimiser's latest plan; a plan the leg's
-  actuators cannot follow is refused with a logged reason);
+  ``/qddleg/jump_plan`` and ``/qddleg/jump_plan_info`` (transient-local: the optimiser's
+  latest plan and its model, limits and predicted apex, paired by the plan's stamp through
+  :class:`~qddleg_msgs_py.conversions.PlanPairing`; a plan whose info has not arrived is
+  taken with its apex derived from take-off and described when the info comes; a plan the
+  leg's actuators cannot follow is refused with a logged reason, whatever its model);
 * publishes ``/qddleg/joint_trajectory`` (trajectory_msgs/JointTrajectory: drive setpoints with
   their gains, executed by the bridge at its physics/drive rate; the whole jump -- crouch,
   push-off, retraction -- goes out as one trajectory ahead of time),
@@ -14,9 +17,9 @@ Topics:
   processed: at ``heartbeat_rate_hz`` in realtime; in lockstep once per state unless a
   trajectory answers it),
   ``/qddleg/controller_state`` (std_msgs/String holding a JSON object ``{"phase", "reason",
-  "stamp", "plan_loaded", "plan_h_max", "jumps", "standing", "last_refusal", "plan_refusal",
-  "command_mode", "push_start", "bridge"}``; at every transition and at 10 Hz of wall time) and
-  ``/diagnostics`` (1 Hz of wall time).
+  "stamp", "plan_loaded", "plan_h_max", "plan_model", "jumps", "standing", "last_refusal",
+  "plan_refusal", "command_mode", "push_start", "bridge"}``; at every transition and at 10 Hz
+  of wall time) and ``/diagnostics`` (1 Hz of wall time).
 
 Services: ``/qddleg/jump`` (std_srvs/Trigger: run the plan from standing; refused with the
 reason when no plan is loaded, the controller is disabled or damping, the leg is in flight or
@@ -62,9 +65,10 @@ from qddleg_core.trajectory import SetpointTrajectory
 from qddleg_msgs_py import names, qos
 from qddleg_msgs_py.conversions import (
     MessageError,
+    PlanPairing,
+    PlanUpdate,
     diagnostics_to_msg,
     heartbeat_to_msg,
-    jump_plan_from_msg,
     leg_state_from_cdr,
     setpoint_trajectory_to_msg,
     vertical_force_from_cdr,
@@ -226,6 +230,8 @@ class ControllerNode(Node):
         self.rejected_states = 0
         self.rejected_wrenches = 0
         self.rejected_plans = 0
+        self.rejected_plan_infos = 0
+        self._plans = PlanPairing()
         self.published_trajectories = 0
         self.published_efforts = 0
         self.heartbeats = 0
@@ -255,6 +261,9 @@ class ControllerNode(Node):
         )
         self.create_subscription(
             JointTrajectory, names.JUMP_PLAN_TOPIC, self._on_plan, qos.PLAN_QOS
+        )
+        self.create_subscription(
+            String, names.JUMP_PLAN_INFO_TOPIC, self._on_plan_info, qos.PLAN_INFO_QOS
         )
         self.create_subscription(
             WrenchStamped, names.WRENCH_TOPIC, self._on_wrench, state_qos, raw=True
@@ -366,21 +375,44 @@ class ControllerNode(Node):
 
     def _on_plan(self, msg: JointTrajectory) -> None:
         try:
-            plan = jump_plan_from_msg(msg)
+            with self._lock:
+                update = self._plans.add_plan(msg)
         except MessageError as error:
             self.rejected_plans += 1
             self.controller.counters.last_refusal = f"plan message rejected: {error}"
             self.controller.plan_refusal = self.controller.counters.last_refusal
             self.get_logger().error(self.controller.counters.last_refusal)
             return
+        if update.note:
+            self.get_logger().warning(update.note)
+        self._take_plan(update)
+
+    def _on_plan_info(self, msg: String) -> None:
+        try:
+            with self._lock:
+                update = self._plans.add_info(msg)
+        except MessageError as error:
+            self.rejected_plan_infos += 1
+            self.get_logger().error(f"plan info rejected: {error}")
+            return
+        if update is not None:
+            self._take_plan(update)
+
+    def _take_plan(self, update: PlanUpdate) -> None:
+        plan = update.plan
         with self._lock:
-            reason = self.controller.load_plan(plan)
+            if update.redescribed and self.controller.describe_plan(plan):
+                reason = None
+            else:
+                reason = self.controller.load_plan(plan)
         if reason:
             self.get_logger().error(f"plan refused: {reason}")
         else:
             self.get_logger().info(
-                f"plan loaded: {plan.node_count} nodes, T_st {plan.stance_time_s * 1e3:.1f} ms, "
-                f"h_max {plan.h_max_m:.3f} m, v_to {plan.v_to_m_s:.3f} m/s"
+                f"plan {'described' if update.redescribed else 'loaded'}: model "
+                f"{plan.model or 'unknown'}, {plan.node_count} nodes, T_st "
+                f"{plan.stance_time_s * 1e3:.1f} ms, predicted apex {plan.h_max_m:.3f} m, "
+                f"v_to {plan.v_to_m_s:.3f} m/s"
             )
         self._publish_controller_state()
 
@@ -504,6 +536,7 @@ class ControllerNode(Node):
             "stamp": controller.transitions[-1].stamp_s if controller.transitions else 0.0,
             "plan_loaded": plan is not None,
             "plan_h_max": plan.h_max_m if plan is not None else None,
+            "plan_model": (plan.model or None) if plan is not None else None,
             "jumps": controller.counters.jumps,
             "standing": controller.is_standing(),
             "last_refusal": controller.counters.last_refusal,
@@ -557,6 +590,7 @@ class ControllerNode(Node):
                 ("reason", self.controller.last_reason),
                 ("bridge", self._bridge),
                 ("plan_loaded", str(self.controller.plan is not None)),
+                ("plan_model", self.controller.plan.model if self.controller.plan else ""),
                 ("steps", str(counters.steps)),
                 ("trajectories_published", str(self.published_trajectories)),
                 ("efforts_published", str(self.published_efforts)),
@@ -568,6 +602,7 @@ class ControllerNode(Node):
                 ("refused_plans", str(counters.refused_plans + self.rejected_plans)),
                 ("rejected_states", str(self.rejected_states)),
                 ("rejected_wrenches", str(self.rejected_wrenches)),
+                ("rejected_plan_infos", str(self.rejected_plan_infos)),
                 ("faults", str(counters.faults)),
                 ("self_stalls", str(self.self_stalls)),
                 ("last_refusal", counters.last_refusal),
