@@ -7,6 +7,7 @@ force_logger:
       - /qddleg/joint_trajectory
       - /qddleg/controller_heartbeat
       - /qddleg/jump_plan
+      - /qddleg/jump_plan_info
       - /qddleg/controller_state
       - /diagnostics
     output_dir: bags            # a folder qddleg_<UTC time>Z/ is created in it per recording

@@ -3,7 +3,11 @@
 Subscriptions take the raw CDR bytes (``raw=True``) and hand them to a
 :class:`qddleg_core.recording.BagRecorder`, whose own thread writes the bag, so the callbacks
 never wait for the disk. The wrench and joint-state bytes are also deserialised for the live
-jump metrics (:mod:`qddleg_core.jump_metrics`), published on ``/qddleg/jump_metrics``.
+jump metrics (:mod:`qddleg_core.jump_metrics`), published on ``/qddleg/jump_metrics``; the
+plan they are compared with is ``/qddleg/jump_plan`` paired with ``/qddleg/jump_plan_info``
+(:class:`~qddleg_msgs_py.conversions.PlanPairing`): the apex is compared with the optimiser's
+predicted apex (for a detailed-leg plan lower than the hip's h_to + v_to^2 / 2g, which is only
+the fallback while a plan's info has not arrived).
 
 Topics of the wire contract are subscribed at start with their contract types and QoS; any
 other topic (e.g. ``/qddleg/controller_state``) is subscribed as soon as a publisher shows
@@ -32,7 +36,7 @@ from rosbags.interfaces import (
     QosTime,
 )
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -44,8 +48,9 @@ from qddleg_core.records import HealthStatus
 from qddleg_msgs_py import names, qos
 from qddleg_msgs_py.conversions import (
     MessageError,
+    PlanPairing,
+    PlanUpdate,
     diagnostics_to_msg,
-    jump_plan_from_msg,
     time_from_msg,
 )
 from qddleg_ros.node_support import ParameterSpec, declare_parameters, run_node
@@ -56,9 +61,12 @@ DEFAULT_TOPICS = [
     names.JOINT_TRAJECTORY_TOPIC,
     names.CONTROLLER_HEARTBEAT_TOPIC,
     names.JUMP_PLAN_TOPIC,
+    names.JUMP_PLAN_INFO_TOPIC,
     names.CONTROLLER_STATE_TOPIC,
     names.DIAGNOSTICS_TOPIC,
 ]
+"""Every topic of the wire contract but the force logger's own output (``/qddleg/jump_metrics``)
+and ``/clock`` (lockstep only); ``config/force_logger.yaml`` lists the same."""
 
 CONTRACT_TYPES: dict[str, tuple[type, QoSProfile]] = {
     names.WRENCH_TOPIC: (WrenchStamped, qos.STATE_QOS),
@@ -66,6 +74,7 @@ CONTRACT_TYPES: dict[str, tuple[type, QoSProfile]] = {
     names.JOINT_TRAJECTORY_TOPIC: (JointTrajectory, qos.COMMAND_QOS),
     names.CONTROLLER_HEARTBEAT_TOPIC: (Header, qos.COMMAND_QOS),
     names.JUMP_PLAN_TOPIC: (JointTrajectory, qos.PLAN_QOS),
+    names.JUMP_PLAN_INFO_TOPIC: (String, qos.PLAN_INFO_QOS),
     names.DIAGNOSTICS_TOPIC: (DiagnosticArray, qos.STATUS_QOS),
 }
 """Types and publisher QoS the contract fixes (used before any publisher is seen)."""
@@ -232,6 +241,7 @@ class ForceLoggerNode(Node):
         self.values = declare_parameters(self, PARAMETERS, _validate)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.tracker = JumpTracker(config=_contact_config(self.values))
+        self.plans = PlanPairing()
         self.recorder: BagRecorder | None = None
         self.start_error = ""
         self.failure_logged = False
@@ -402,23 +412,46 @@ class ForceLoggerNode(Node):
             def on_plan(data: bytes) -> None:
                 recorder_write(topic, data)
                 try:
-                    plan = jump_plan_from_msg(deserialize_message(data, JointTrajectory))
+                    update = self.plans.add_plan(deserialize_message(data, JointTrajectory))
                 except MessageError as error:
                     self.rejected[topic] = self.rejected.get(topic, 0) + 1
                     self.get_logger().warning(f"plan ignored for metrics: {error}")
                     return
-                self.tracker.set_plan(plan)
-                self.get_logger().info(
-                    f"plan received: h_max {plan.h_max_m:.3f} m, v_to {plan.v_to_m_s:.3f} m/s, "
-                    f"stance {plan.stance_time_s * 1e3:.1f} ms, peak {plan.peak_force_n:.1f} N"
-                )
+                self._set_plan(update)
 
             return on_plan
+        if topic == names.JUMP_PLAN_INFO_TOPIC and msgtype == "std_msgs/msg/String":
+
+            def on_plan_info(data: bytes) -> None:
+                recorder_write(topic, data)
+                try:
+                    update = self.plans.add_info(deserialize_message(data, String))
+                except MessageError as error:
+                    self.rejected[topic] = self.rejected.get(topic, 0) + 1
+                    self.get_logger().warning(f"plan info ignored for metrics: {error}")
+                    return
+                if update is not None:
+                    self._set_plan(update)
+
+            return on_plan_info
 
         def on_message(data: bytes) -> None:
             recorder_write(topic, data)
 
         return on_message
+
+    def _set_plan(self, update: PlanUpdate) -> None:
+        """The plan the next jumps are compared with (described: the predicted apex)."""
+        plan = update.plan
+        self.tracker.set_plan(plan)
+        if update.note:
+            self.get_logger().warning(update.note)
+        self.get_logger().info(
+            f"plan {'described' if update.redescribed else 'received'}: model "
+            f"{plan.model or 'unknown'}, predicted apex {plan.h_max_m:.3f} m, v_to "
+            f"{plan.v_to_m_s:.3f} m/s, stance {plan.stance_time_s * 1e3:.1f} ms, peak "
+            f"{plan.peak_force_n:.1f} N"
+        )
 
     def _write(self, topic: str, data: bytes) -> None:
         recorder = self.recorder
