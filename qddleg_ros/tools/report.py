@@ -4,11 +4,15 @@ Reads any rosbag2 bag (MCAP or sqlite3, from ``force_logger`` or ``ros2 bag reco
 rosbags' ``AnyReader`` and the message definitions stored in it; uses ``/qddleg/wrench``
 (geometry_msgs/WrenchStamped), ``/joint_states`` (sensor_msgs/JointState, joints rail, hip,
 knee), ``/qddleg/joint_trajectory`` (the controller's setpoint trajectories) and
-``/qddleg/jump_plan`` (both trajectory_msgs/JointTrajectory), whichever are present. Jump
-metrics come from :func:`qddleg_core.jump_metrics.analyse`. The commanded torque drawn in
-``joints.png`` is the drive law (:func:`qddleg_core.backend.drive_law_nm`) of the setpoint in
-force at each recorded joint state, at that state: what the bridge requested before the
-envelope clip, at the publish rate (the measured effort is the applied, clipped torque).
+``/qddleg/jump_plan`` (both trajectory_msgs/JointTrajectory) with ``/qddleg/jump_plan_info``
+(std_msgs/String JSON: the plan's model, limits and predicted apex, paired with the plan by its
+stamp through :class:`qddleg_msgs_py.conversions.PlanPairing`, as the live nodes pair them),
+whichever are present; a plan recorded without its info is reported with model unknown and the
+apex of its take-off. Jump metrics come from :func:`qddleg_core.jump_metrics.analyse`. The
+commanded torque drawn in ``joints.png`` is the drive law
+(:func:`qddleg_core.backend.drive_law_nm`) of the setpoint in force at each recorded joint
+state, at that state: what the bridge requested before the envelope clip, at the publish rate
+(the measured effort is the applied, clipped torque).
 
 A recording interrupted by kill -9, or a bag whose files were cut, is recovered first
 (:func:`qddleg_core.recording.recover_bag`; ``--recover`` forces it; it also runs automatically
@@ -33,15 +37,27 @@ import numpy as np
 
 from qddleg_core.backend import drive_law_nm
 from qddleg_core.jump_metrics import ContactConfig, JumpMetrics, analyse, phases
-from qddleg_core.plan import JumpPlan
+from qddleg_core.plan import JumpPlan, PlanInfo
 from qddleg_core.recording import RecordingError, RecoveryResult, needs_recovery, recover_bag
 from qddleg_core.trajectory import SetpointTrajectory, TrajectoryPlayer
-from qddleg_msgs_py.conversions import setpoint_trajectory_from_msg
+from qddleg_msgs_py.conversions import (
+    PlanPairing,
+    plan_info_to_mapping,
+    setpoint_trajectory_from_msg,
+)
+from qddleg_msgs_py.names import (
+    JOINT_STATES_TOPIC,
+    JOINT_TRAJECTORY_TOPIC,
+    JUMP_PLAN_INFO_TOPIC,
+    JUMP_PLAN_TOPIC,
+    WRENCH_TOPIC,
+)
 
-WRENCH = "/qddleg/wrench"
-JOINT_STATES = "/joint_states"
-JOINT_TRAJECTORY = "/qddleg/joint_trajectory"
-JUMP_PLAN = "/qddleg/jump_plan"
+WRENCH = WRENCH_TOPIC
+JOINT_STATES = JOINT_STATES_TOPIC
+JOINT_TRAJECTORY = JOINT_TRAJECTORY_TOPIC
+JUMP_PLAN = JUMP_PLAN_TOPIC
+JUMP_PLAN_INFO = JUMP_PLAN_INFO_TOPIC
 
 
 def _stamp(msg: Any) -> float:
@@ -63,6 +79,9 @@ class Streams:
     """(resolved start, trajectory) in recording order; a zero stamp (start on receipt)
     resolves to the stamp of the newest joint state recorded before it."""
     plans: list[tuple[float, JumpPlan]] = field(default_factory=list)
+    """(stamp, plan) in recording order, each described by its info if the bag holds it."""
+    plan_notes: list[str] = field(default_factory=list)
+    """Why a plan is not described (no info recorded for it, info refused)."""
     counts: dict[str, int] = field(default_factory=dict)
     types: dict[str, str] = field(default_factory=dict)
     start_ns: int = 0
@@ -71,10 +90,26 @@ class Streams:
 
 
 def plan_from_trajectory(msg: Any) -> JumpPlan:
-    """A JumpPlan from a (rosbags or rclpy) JointTrajectory, as the controller reads it."""
+    """A JumpPlan from a (rosbags or rclpy) JointTrajectory alone (undescribed)."""
     from qddleg_msgs_py.conversions import jump_plan_from_msg
 
     return jump_plan_from_msg(msg)
+
+
+def plan_description(plan: JumpPlan) -> dict[str, Any]:
+    """What the report says about a plan: the service summary plus model, predicted apex,
+    the take-off apex, limits and warm-start extras (``described`` False: no info was
+    recorded for it, so the model and limits are unknown)."""
+    info = plan_info_to_mapping(PlanInfo.of_plan(plan, 0))
+    return {
+        **plan.summary(),
+        "described": plan.is_described,
+        "model": plan.model or None,
+        "predicted_apex_m": plan.h_max_m,
+        "take_off_apex_m": plan.take_off_apex_m,
+        "limits": info["limits"],
+        "extras": info["extras"],
+    }
 
 
 def read_streams(bag: Path) -> Streams:
@@ -92,8 +127,9 @@ def read_streams(bag: Path) -> Streams:
         out.types = {c.topic: c.msgtype for c in reader.connections}
         wanted = [
             c for c in reader.connections
-            if c.topic in (WRENCH, JOINT_STATES, JOINT_TRAJECTORY, JUMP_PLAN)
+            if c.topic in (WRENCH, JOINT_STATES, JOINT_TRAJECTORY, JUMP_PLAN, JUMP_PLAN_INFO)
         ]
+        pairing = PlanPairing()
         for connection in reader.connections:
             out.counts[connection.topic] = connection.msgcount
         for connection, _, raw in reader.messages(connections=wanted):
@@ -131,9 +167,21 @@ def read_streams(bag: Path) -> Streams:
                 out.trajectories.append((float(start), trajectory))
             elif topic == JUMP_PLAN and msgtype == "trajectory_msgs/msg/JointTrajectory":
                 try:
-                    out.plans.append((_stamp(msg), plan_from_trajectory(msg)))
-                except ValueError:
+                    update = pairing.add_plan(msg)
+                except ValueError:  # MessageError
                     out.rejected += 1
+                    continue
+                out.plans.append((_stamp(msg), update.plan))
+                out.plan_notes.append(update.note)
+            elif topic == JUMP_PLAN_INFO and msgtype == "std_msgs/msg/String":
+                try:
+                    described = pairing.add_info(msg)
+                except ValueError:  # MessageError: malformed, or not this plan's
+                    out.rejected += 1
+                    continue
+                if described is not None:  # describes the pairing's plan: the last one
+                    out.plans[-1] = (out.plans[-1][0], described.plan)
+                    out.plan_notes[-1] = ""
     order = np.argsort(wrench_t, kind="stable")
     out.wrench_t = np.asarray(wrench_t)[order]
     out.force = np.asarray(force, dtype=float).reshape(-1, 3)[order]
@@ -367,13 +415,32 @@ def report(bag: Path, out: Path, config: ContactConfig | None = None) -> dict[st
             "push_on_n": config.push_on_n,
             "min_flight_s": config.min_flight_s,
         },
-        "plan": plan.summary() if plan is not None else None,
+        "plan": plan_description(plan) if plan is not None else None,
+        "plan_note": (streams.plan_notes[-1] or None) if streams.plans else None,
         "jumps": [jump.as_dict() for jump in jumps],
         "figures": figures,
     }
     summary = _clean(summary)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def _limits_text(limits: dict[str, Any]) -> str:
+    """One line on a plan's limits (``plan_description(...)["limits"]``)."""
+    joints = limits.get("joints") or {}
+    if not joints:
+        return "limits unknown"
+    parts = []
+    for name, joint in joints.items():
+        text = (f"{name} peak {joint['peak_torque_nm']:.4g} N m, "
+                f"{joint['speed_limit_rad_s']:.4g} rad/s")
+        if joint.get("stall_torque_nm") is not None:
+            text += (f", line {joint['stall_torque_nm']:.4g} N m / "
+                     f"{joint['no_load_speed_rad_s']:.4g} rad/s")
+        if joint.get("gear_ratio") is not None:
+            text += f", GR {joint['gear_ratio']:.4g}"
+        parts.append(text)
+    return "limits: " + "; ".join(parts)
 
 
 def recovery_summary(result: RecoveryResult) -> str:
@@ -431,6 +498,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"qddleg report: {type(error).__name__}: {error}{hint}", file=sys.stderr)
         return 1
     print(f"{len(summary['jumps'])} jump(s); figures and summary.json in {args.out}")
+    plan = summary["plan"]
+    if plan is not None:
+        print(f"plan: model {plan['model'] or 'unknown'}, predicted apex "
+              f"{plan['predicted_apex_m']:.4f} m (take-off apex {plan['take_off_apex_m']:.4f} m), "
+              f"{_limits_text(plan['limits'])}")
+        if summary["plan_note"]:
+            print(f"  {summary['plan_note']}")
     for jump in summary["jumps"]:
         print(f"  jump {jump['index']}: stance {jump['stance_time_s']:.4f} s, flight "
               f"{jump['flight_time_s']:.4f} s, peak {jump['peak_force_n']:.2f} N, impulse "
