@@ -10,7 +10,6 @@ This module takes the node as an argument and never imports ``rclpy.node``.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import time
@@ -19,13 +18,14 @@ from typing import Any
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from qddleg_core.plan import JumpPlan
-from qddleg_msgs_py.conversions import MessageError, jump_plan_from_msg
-from qddleg_msgs_py.names import JUMP_PLAN_TOPIC, OPTIMISE_SERVICE
-from qddleg_msgs_py.qos import PLAN_QOS
+from qddleg_msgs_py.conversions import MessageError, PlanPairing
+from qddleg_msgs_py.names import JUMP_PLAN_INFO_TOPIC, JUMP_PLAN_TOPIC, OPTIMISE_SERVICE
+from qddleg_msgs_py.qos import PLAN_INFO_QOS, PLAN_QOS
 
 OPTIMISER_NODE = "/optimiser"
 """Fully qualified name of the optimiser node (its set_parameters service hangs under it)."""
@@ -115,18 +115,26 @@ def optimise(
             ``node_count`` ...).
 
     Returns:
-        The plan received on ``/qddleg/jump_plan`` that matches the service's summary, with the
-        summary's status, iterations, solve time and limits filled in.
+        The plan received on ``/qddleg/jump_plan`` that matches the service's summary, paired
+        with its ``/qddleg/jump_plan_info`` (model, limits, predicted apex, solver outcome,
+        warm-start extras).
 
     Raises:
-        OptimiseError: a parameter was rejected, the solve failed, or something timed out.
+        OptimiseError: a parameter was rejected, the solve failed, or something timed out
+            (also when the matching plan's info never arrived).
     """
     deadline = time.monotonic() + timeout_s
     set_optimiser_parameters(node, timeout_s=timeout_s, optimiser_node=optimiser_node, **limits)
-    received: list[JointTrajectory] = []
-    subscription = node.create_subscription(
-        JointTrajectory, JUMP_PLAN_TOPIC, received.append, PLAN_QOS
-    )
+    received: list[tuple[str, Any]] = []
+    subscriptions = [
+        node.create_subscription(
+            JointTrajectory, JUMP_PLAN_TOPIC, lambda m: received.append(("plan", m)), PLAN_QOS
+        ),
+        node.create_subscription(
+            String, JUMP_PLAN_INFO_TOPIC, lambda m: received.append(("info", m)), PLAN_INFO_QOS
+        ),
+    ]
+    pairing = PlanPairing()
     client = node.create_client(Trigger, OPTIMISE_SERVICE)
     spinner = _Spinner(node)
     try:
@@ -138,34 +146,36 @@ def optimise(
         if not response.success:
             raise OptimiseError(f"optimiser failed: {response.message}")
         summary = json.loads(response.message)
+        undescribed = False
         while True:
-            for msg in received:
+            for kind, msg in received:
                 try:
-                    plan = jump_plan_from_msg(msg)
+                    update = pairing.add_plan(msg) if kind == "plan" else pairing.add_info(msg)
                 except MessageError:
                     continue
-                if _matches(plan, summary):
-                    return dataclasses.replace(
-                        plan,
-                        status=str(summary.get("status", plan.status)),
-                        iterations=int(summary.get("iterations", 0)),
-                        solve_time_s=float(summary.get("solve_time_ms", 0.0)) * 1e-3,
-                        tau_max_nm=float(summary.get("tau_max", math.nan)),
-                        omega_max_rad_s=float(summary.get("omega_max", math.nan)),
-                    )
+                if update is None:
+                    continue
+                if plan_matches_reply(update.plan, summary):
+                    return update.plan
+                undescribed = undescribed or (
+                    not update.described and _same_take_off(update.plan, summary)
+                )
             received.clear()
             remaining = deadline - time.monotonic()
             if remaining <= 0.0:
-                raise OptimiseError(f"no plan matching the reply arrived on {JUMP_PLAN_TOPIC}")
+                what = "the info of the plan" if undescribed else "no plan matching the reply"
+                raise OptimiseError(
+                    f"{what} arrived on {JUMP_PLAN_INFO_TOPIC if undescribed else JUMP_PLAN_TOPIC}"
+                )
             spinner.spin_once(min(0.05, remaining))
     finally:
         spinner.close()
         node.destroy_client(client)
-        node.destroy_subscription(subscription)
+        for subscription in subscriptions:
+            node.destroy_subscription(subscription)
 
 
-def _matches(plan: JumpPlan, summary: dict[str, Any]) -> bool:
-    """Whether a received plan is the one the summary describes (not an older latched one)."""
+def _same_take_off(plan: JumpPlan, summary: dict[str, Any]) -> bool:
     for attribute, key in (
         ("h_to_m", "h_to"),
         ("v_to_m_s", "v_to"),
@@ -175,3 +185,15 @@ def _matches(plan: JumpPlan, summary: dict[str, Any]) -> bool:
         if not math.isclose(getattr(plan, attribute), expected, rel_tol=1e-9, abs_tol=2e-9):
             return False
     return True
+
+
+def plan_matches_reply(plan: JumpPlan, summary: dict[str, Any]) -> bool:
+    """Whether ``plan`` is the described plan the ``/qddleg/optimise`` reply ``summary``
+    announces (not an older latched one, not one still waiting for its info): the same
+    take-off, stance time, model and predicted apex."""
+    if not plan.is_described or not _same_take_off(plan, summary):
+        return False
+    if "model" in summary and plan.model != summary["model"]:
+        return False
+    expected = float(summary.get("h_max", math.nan))
+    return math.isclose(plan.h_max_m, expected, rel_tol=1e-9, abs_tol=2e-9)

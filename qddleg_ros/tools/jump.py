@@ -79,6 +79,7 @@ class Monitor:
         self.wrenches: list[tuple[float, float, float]] = []
         self.controller: list[dict[str, Any]] = []
         self.plan: JumpPlan | None = None
+        self._plans: Any = None  # PlanPairing, made on the first plan message
         self.bridge_status: dict[str, str] = {}
         self.scheduled: list[SetpointTrajectory] = []
         # raw bytes read with the CDR readers and the EventsExecutor: the monitor must keep up
@@ -94,6 +95,9 @@ class Monitor:
         )
         self.node.create_subscription(
             JointTrajectory, names.JUMP_PLAN_TOPIC, self._on_plan, qos.PLAN_QOS
+        )
+        self.node.create_subscription(
+            String, names.JUMP_PLAN_INFO_TOPIC, self._on_plan_info, qos.PLAN_INFO_QOS
         )
         self.node.create_subscription(
             DiagnosticArray, names.DIAGNOSTICS_TOPIC, self._on_diagnostics, qos.STATUS_QOS
@@ -145,15 +149,32 @@ class Monitor:
         with self.lock:
             self.controller.append(data)
 
-    def _on_plan(self, msg: Any) -> None:
-        from qddleg_msgs_py.conversions import MessageError, jump_plan_from_msg
+    def _pairing(self) -> Any:
+        from qddleg_msgs_py.conversions import PlanPairing
 
-        try:
-            plan = jump_plan_from_msg(msg)
-        except MessageError:
-            return
+        if self._plans is None:
+            self._plans = PlanPairing()
+        return self._plans
+
+    def _on_plan(self, msg: Any) -> None:
+        from qddleg_msgs_py.conversions import MessageError
+
         with self.lock:
-            self.plan = plan
+            try:
+                self.plan = self._pairing().add_plan(msg).plan
+            except MessageError:
+                return
+
+    def _on_plan_info(self, msg: Any) -> None:
+        from qddleg_msgs_py.conversions import MessageError
+
+        with self.lock:
+            try:
+                update = self._pairing().add_info(msg)
+            except MessageError:
+                return
+            if update is not None:
+                self.plan = update.plan
 
     def _on_trajectory(self, msg: Any) -> None:
         from qddleg_msgs_py.conversions import MessageError, setpoint_trajectory_from_msg
@@ -604,7 +625,14 @@ def jump_once(
     if not reply.success:
         raise JumpError(f"optimisation failed: {reply.message}")
     planned = json.loads(reply.message)
-    monitor.wait(lambda: monitor.plan is not None, 30.0, "the plan", processes)
+    from qddleg_msgs_py.client import plan_matches_reply
+
+    monitor.wait(
+        lambda: monitor.plan is not None and plan_matches_reply(monitor.plan, planned),
+        30.0,
+        "the plan of the reply, with its info",
+        processes,
+    )
     seen = monitor.controller_count()
     monitor.wait(
         lambda: monitor.controller_count() > seen
