@@ -686,12 +686,15 @@ def jump_plan_info_to_msg(info: PlanInfo) -> String:
     """PlanInfo to the std_msgs/String of ``/qddleg/jump_plan_info``.
 
     Raises:
-        MessageError: a non-finite number (the JSON would not be standard).
+        MessageError: an info its readers would refuse (a non-finite number, no model, no
+            limits per joint ...): what goes out is checked as what comes in.
     """
+    mapping = plan_info_to_mapping(info)
     try:
-        text = json.dumps(plan_info_to_mapping(info), allow_nan=False, sort_keys=False)
+        text = json.dumps(mapping, allow_nan=False)
     except ValueError as error:
         raise MessageError(f"plan info not encodable: {error}") from None
+    plan_info_from_mapping(mapping)
     return String(data=text)
 
 
@@ -715,7 +718,8 @@ def jump_plan_to_msgs(plan: JumpPlan, stamp_s: float = 0.0) -> tuple[JointTrajec
     """The plan and its info, stamped alike (publish the info first: see PlanPairing).
 
     Raises:
-        MessageError: the plan's scalars are not finite (a failed solve is not published).
+        MessageError: the plan is not described (no model or limits) or its scalars are not
+            finite (a failed solve is not published).
     """
     msg = jump_plan_to_msg(plan, stamp_s)
     return msg, jump_plan_info_to_msg(PlanInfo.of_plan(plan, stamp_ns(msg.header.stamp)))

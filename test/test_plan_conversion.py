@@ -354,3 +354,11 @@ def test_pairing_keeps_a_newer_plan_apart_from_an_older_info() -> None:
     assert pairing.add_info(old_info) is None  # stale: the current plan is the newer one
     described = pairing.add_info(new_info)
     assert described is not None and described.plan.model == "detailed_leg"
+
+
+def test_an_undescribed_plan_has_no_info_to_publish() -> None:
+    with pytest.raises(MessageError):  # NaN limits
+        jump_plan_to_msgs(synthetic_plan())
+    boxed = dataclasses.replace(knee_extensor_plan(), model="")
+    with pytest.raises(MessageError, match="model"):
+        jump_plan_to_msgs(boxed)

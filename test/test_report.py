@@ -20,7 +20,9 @@ from qddleg_core.plan import JumpPlan
 from qddleg_core.recording import BagRecorder, TopicSpec
 from qddleg_core.trajectory import SetpointTrajectory
 from qddleg_msgs_py.conversions import (
+    jump_plan_info_from_msg,
     jump_plan_to_msg,
+    jump_plan_to_msgs,
     setpoint_trajectory_to_msg,
     time_to_msg,
 )
@@ -53,21 +55,32 @@ def make_plan() -> JumpPlan:
     )
 
 
-def write_bag(tmp_path, storage="mcap", chunk_every=0):
+def write_bag(tmp_path, storage="mcap", chunk_every=0, plan=None, info_first=None):
     """The synthetic jump as a finished bag; ``chunk_every`` > 0: a chunk per that many samples
-    (as the force logger closes one every flush period)."""
+    (as the force logger closes one every flush period). ``plan``: a described plan recorded
+    with its /qddleg/jump_plan_info, before the plan (``info_first``) or after it; else the
+    undescribed ``make_plan()`` alone, as before the info existed."""
     t, force, z, zdot, exp = profile()
     recorder = BagRecorder(tmp_path / "bags", storage=storage,
                            flush_period_s=FLUSH_S if chunk_every else 1.0)
     for topic, msgtype in (("/qddleg/wrench", "geometry_msgs/msg/WrenchStamped"),
                            ("/joint_states", "sensor_msgs/msg/JointState"),
                            ("/qddleg/joint_trajectory", "trajectory_msgs/msg/JointTrajectory"),
-                           ("/qddleg/jump_plan", "trajectory_msgs/msg/JointTrajectory")):
+                           ("/qddleg/jump_plan", "trajectory_msgs/msg/JointTrajectory"),
+                           ("/qddleg/jump_plan_info", "std_msgs/msg/String")):
         recorder.add_topic(TopicSpec(topic, msgtype))
     bag = recorder.start()
-    plan = make_plan()
-    recorder.write("/qddleg/jump_plan", T0_NS,
-                   serialize(jump_plan_to_msg(plan), "trajectory_msgs/msg/JointTrajectory"))
+    if plan is None:
+        plan = make_plan()
+        recorder.write("/qddleg/jump_plan", T0_NS,
+                       serialize(jump_plan_to_msg(plan), "trajectory_msgs/msg/JointTrajectory"))
+    else:
+        plan_msg, info_msg = jump_plan_to_msgs(plan, stamp_s=99.5)
+        records = [("/qddleg/jump_plan",
+                    serialize(plan_msg, "trajectory_msgs/msg/JointTrajectory")),
+                   ("/qddleg/jump_plan_info", serialize(info_msg, "std_msgs/msg/String"))]
+        for k, (topic, data) in enumerate(records[::-1] if info_first else records):
+            recorder.write(topic, T0_NS + k, data)
     for k, ti in enumerate(t):
         stamp = time_to_msg(100.0 + float(ti))
         wrench = WrenchStamped()
@@ -174,3 +187,89 @@ def test_commanded_torque_is_the_drive_law_of_the_setpoint_in_force(tmp_path):
     assert torque[ramp] == pytest.approx(np.outer(fraction, [2.0, 4.0]), abs=1e-9)
     after = streams.state_t > LATER_START_S + 0.1
     assert torque[after] == pytest.approx(np.tile([2.0, 4.0], (int(after.sum()), 1)))
+
+
+def described_plan(model: str) -> JumpPlan:
+    from test_plan_conversion import detailed_plan, knee_extensor_plan
+
+    return knee_extensor_plan() if model == "knee_extensor" else detailed_plan()
+
+
+@pytest.mark.parametrize("model", ["knee_extensor", "detailed_leg"])
+def test_independent_mcap_reader_finds_model_limits_and_predicted_apex(tmp_path, model):
+    """The bag's /qddleg/jump_plan_info, read by mcap + mcap-ros2-support (not this project's
+    reader), names the model, the limits and the predicted apex, and its stamp is the plan's."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    plan = described_plan(model)
+    bag, _, _, _ = write_bag(tmp_path, plan=plan, info_first=True)
+    (file,) = bag.glob("*.mcap")
+    decoded = {}
+    with open(file, "rb") as handle:
+        reader = make_reader(handle, decoder_factories=[DecoderFactory()])
+        for schema, channel, _, msg in reader.iter_decoded_messages():
+            if channel.topic in ("/qddleg/jump_plan", "/qddleg/jump_plan_info"):
+                decoded[channel.topic] = (schema.name, msg)
+    schema, info_msg = decoded["/qddleg/jump_plan_info"]
+    assert schema == "std_msgs/msg/String"
+    info = json.loads(info_msg.data)  # plain JSON: any consumer can read it
+    assert info["schema"] == "qddleg/jump_plan_info" and info["version"] == 1
+    assert info["model"] == model
+    assert info["predicted_apex_m"] == plan.h_max_m
+    _, plan_msg = decoded["/qddleg/jump_plan"]
+    assert info["plan_stamp"] == {"sec": plan_msg.header.stamp.sec,
+                                  "nanosec": plan_msg.header.stamp.nanosec}
+    assert len(plan_msg.points) == info["node_count"] == plan.node_count
+    knee = info["limits"]["joints"]["knee"]
+    expected = plan.joint_limits["knee"]
+    assert knee["peak_torque_nm"] == expected.peak_torque_nm
+    assert knee["speed_limit_rad_s"] == expected.speed_limit_rad_s
+    if model == "detailed_leg":  # the motor line through the gear ratio
+        assert knee["stall_torque_nm"] == expected.stall_torque_nm is not None
+        assert knee["no_load_speed_rad_s"] == expected.no_load_speed_rad_s
+        assert knee["gear_ratio"] == plan.extras["gear_ratio"]
+        # the apex is not the hip's own take-off apex, which is all the points give
+        last = plan_msg.points[-1]
+        hip_apex = JumpPlan.apex_height_m(last.positions[0], last.velocities[0])
+        assert info["predicted_apex_m"] < hip_apex - 0.02
+    else:  # the effective box
+        assert knee["stall_torque_nm"] is None and knee["gear_ratio"] is None
+        assert info["limits"]["tau_max_nm"] == 9.7 and info["limits"]["omega_max_rad_s"] == 37.0
+    assert {"z0", "alpha_1", "alpha_4", "stance_time_s", "node_count"} <= set(info["extras"])
+    assert jump_plan_info_from_msg(info_msg).model == model  # the project's reader agrees
+
+
+@pytest.mark.parametrize(("model", "info_first"),
+                         [("knee_extensor", True), ("detailed_leg", True),
+                          ("detailed_leg", False)])
+def test_report_names_the_model_limits_and_predicted_apex(tmp_path, capsys, model, info_first):
+    plan = described_plan(model)
+    bag, _, _, _ = write_bag(tmp_path, plan=plan, info_first=info_first)
+    out = tmp_path / "report"
+    assert report.main(["qddleg-report", str(bag), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert f"plan: model {model}, predicted apex {plan.h_max_m:.4f} m" in printed
+    assert "knee peak" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    described = summary["plan"]
+    assert described["described"] and described["model"] == model
+    assert described["predicted_apex_m"] == pytest.approx(plan.h_max_m, rel=1e-12)
+    assert described["h_max"] == pytest.approx(plan.h_max_m, rel=1e-12)
+    assert described["limits"]["joints"]["knee"]["peak_torque_nm"] == (
+        plan.joint_limits["knee"].peak_torque_nm)
+    assert described["extras"]["alpha_1"] == plan.extras["alpha_1"]
+    assert summary["plan_note"] is None
+    (jump,) = summary["jumps"]
+    assert jump["vs_plan"]["h_max_m"]["planned"] == pytest.approx(plan.h_max_m, rel=1e-12)
+
+
+def test_report_of_a_plan_without_info_says_so(tmp_path, capsys):
+    bag, plan, _, _ = write_bag(tmp_path)
+    out = tmp_path / "report"
+    assert report.main(["qddleg-report", str(bag), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "plan: model unknown" in printed and "no /qddleg/jump_plan_info" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    assert not summary["plan"]["described"] and summary["plan"]["model"] is None
+    assert summary["plan"]["predicted_apex_m"] == pytest.approx(plan.take_off_apex_m)
