@@ -56,6 +56,8 @@ class Probe:
         self.state_pub = node.create_publisher(JointState, names.JOINT_STATES_TOPIC, qos.STATE_QOS)
         self.wrench_pub = node.create_publisher(WrenchStamped, names.WRENCH_TOPIC, qos.STATE_QOS)
         self.plan_pub = node.create_publisher(JointTrajectory, names.JUMP_PLAN_TOPIC, qos.PLAN_QOS)
+        self.info_pub = None
+        self.qos = qos
         self.controller: list[dict] = []
         self.trajectories: list[tuple[float, object]] = []
         self.heartbeats: list[float] = []
@@ -151,6 +153,26 @@ class Probe:
         from qddleg_msgs_py.conversions import jump_plan_to_msg
 
         self.plan_pub.publish(jump_plan_to_msg(plan))
+
+    def publish_described(self, plan: JumpPlan, stamp_s: float, parts=("info", "plan")) -> None:
+        """The plan and its info as the optimiser publishes them (``parts``: which, in order)."""
+        from std_msgs.msg import String
+
+        from qddleg_msgs_py.conversions import jump_plan_to_msgs
+
+        if self.info_pub is None:
+            self.info_pub = self.node.create_publisher(
+                String, self.names.JUMP_PLAN_INFO_TOPIC, self.qos.PLAN_INFO_QOS
+            )
+            self.spin_until(lambda: self.info_pub.get_subscription_count() >= 1, 10.0)
+        plan_msg, info_msg = jump_plan_to_msgs(plan, stamp_s)
+        for part in parts:
+            if part == "plan":
+                self.plan_pub.publish(plan_msg)
+            elif part == "info":
+                self.info_pub.publish(info_msg)
+            else:
+                self.info_pub.publish(String(data=part))  # a raw (malformed) info
 
 
 def _scaled(plan: JumpPlan, factor: float) -> JumpPlan:
@@ -251,6 +273,47 @@ def test_refusals_heartbeats_and_a_lost_or_restarted_bridge(start_node, ros_node
     assert probe.call(probe.names.ENABLE_SERVICE, True).success
     assert controller.alive()
     assert "Traceback" not in controller.output()
+
+
+def test_the_controller_takes_the_model_and_predicted_apex_from_the_plan_info(
+    start_node, ros_node
+):
+    """A detailed-leg plan of this leg (its apex is not the hip's h_to + v_to^2/2g): taken
+    with its info in either order, and a malformed info is refused without harm."""
+    from qddleg_core.optimisation.detailed_leg import DetailedLegOptimiser
+    from qddleg_core.optimisation.knee_extensor import KneeExtensorConfig
+    from qddleg_ros.optimiser_node import describe_plan
+
+    config = KneeExtensorConfig()
+    optimiser = DetailedLegOptimiser(load_leg_description(LEG), config)
+    plan = describe_plan(optimiser.solve(), "detailed_leg", optimiser, config)
+    assert plan.success and plan.h_max_m < plan.take_off_apex_m - 0.01
+    controller = _controller(start_node)
+    probe = Probe(ros_node)
+    assert probe.spin_until(lambda: probe.last().get("phase") == "idle", 20.0), (
+        controller.output()
+    )
+    # the plan before its info: taken at once, undescribed (today's apex), then described
+    probe.publish_described(plan, 10.0, parts=("plan",))
+    assert probe.spin_until(lambda: probe.last().get("plan_loaded"), 10.0), controller.output()
+    assert probe.last()["plan_model"] is None
+    assert probe.last()["plan_h_max"] == pytest.approx(plan.take_off_apex_m, rel=1e-9)
+    probe.publish_described(plan, 10.0, parts=("info",))
+    assert probe.spin_until(lambda: probe.last().get("plan_model") == "detailed_leg", 10.0), (
+        controller.output()
+    )
+    assert probe.last()["plan_h_max"] == plan.h_max_m
+    # malformed infos: refused, logged, nothing changes
+    probe.publish_described(plan, 10.0, parts=("{not json", '{"schema": "x"}'))
+    assert probe.spin_until(lambda: "plan info rejected" in controller.output(), 10.0)
+    # the optimiser's order for a new plan: info, then plan (described on arrival, or at
+    # once after it if DDS delivered the plan first)
+    probe.publish_described(plan, 20.0)
+    assert probe.spin_until(lambda: controller.output().count("model detailed_leg") >= 2,
+                            10.0), controller.output()
+    assert probe.last()["plan_model"] == "detailed_leg"
+    assert probe.last()["plan_h_max"] == plan.h_max_m and probe.last()["plan_refusal"] == ""
+    assert controller.alive() and "Traceback" not in controller.output()
 
 
 def test_lockstep_answers_each_state_exactly_once(start_node, ros_node):
