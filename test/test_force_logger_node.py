@@ -303,3 +303,91 @@ def test_empty_output_dir_records_into_the_default_folder_and_says_where(tmp_pat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bags", "logger.log", "params.yaml"]
     (bag,) = (tmp_path / "bags").iterdir()
     assert bag.name.startswith("qddleg_") and (bag / "metadata.yaml").exists()
+
+
+def test_the_plan_info_is_recorded_and_the_metrics_use_the_predicted_apex(
+    start_node, ros_node, tmp_path, capsys
+):
+    """A detailed-leg plan with its info (latched, published before the logger starts): the
+    live metrics compare with the predicted apex (not the hip's take-off apex), the bag holds
+    the info (read by mcap + mcap-ros2-support), and qddleg report names model and apex."""
+    import json
+
+    from test_jump_metrics import profile
+    from test_plan_conversion import detailed_plan
+
+    from qddleg_core.recording import needs_recovery
+    from qddleg_msgs_py.conversions import jump_plan_to_msgs, time_to_msg
+    from qddleg_ros.force_logger_node import DEFAULT_TOPICS
+
+    assert names.JUMP_PLAN_INFO_TOPIC in DEFAULT_TOPICS
+    plan = detailed_plan()
+    assert plan.h_max_m < plan.take_off_apex_m - 0.02
+    plan_pub = ros_node.create_publisher(JointTrajectory, names.JUMP_PLAN_TOPIC, qos.PLAN_QOS)
+    info_pub = ros_node.create_publisher(String, names.JUMP_PLAN_INFO_TOPIC, qos.PLAN_INFO_QOS)
+    plan_msg, info_msg = jump_plan_to_msgs(plan, stamp_s=42.0)
+    info_pub.publish(info_msg)  # latched, before the logger exists: it joins late
+    plan_pub.publish(plan_msg)
+    logger = start_node("force-logger", "--ros-args", "-p", f"output_dir:={tmp_path}",
+                        "-p", "flush_period_s:=0.2")
+    reports = []
+    ros_node.create_subscription(DiagnosticArray, names.JUMP_METRICS_TOPIC,
+                                 lambda msg: reports.append(msg), qos.STATUS_QOS)
+    pubs = publishers(ros_node)
+    assert spin_until(ros_node, lambda: info_pub.get_subscription_count() >= 1
+                      and plan_pub.get_subscription_count() >= 1, 10.0)
+    assert spin_until(ros_node, lambda: "plan described" in logger.output()
+                      or "plan received: model detailed_leg" in logger.output(), 10.0), (
+        logger.output())
+    t, force, z, zdot, _ = profile()
+    for k in range(len(t)):
+        stamp = time_to_msg(50.0 + float(t[k]))
+        state = JointState(name=["rail", "hip", "knee"], position=[float(z[k]), 0.0, 1.0],
+                           velocity=[float(zdot[k]), 0.0, 0.0], effort=[0.0, 0.0, 0.0])
+        state.header.stamp = stamp
+        pubs[names.JOINT_STATES_TOPIC].publish(state)
+        wrench = WrenchStamped()
+        wrench.header.stamp = stamp
+        wrench.wrench.force.z = float(force[k])
+        pubs[names.WRENCH_TOPIC].publish(wrench)
+        if k % 25 == 0:
+            time.sleep(0.002)
+    assert spin_until(ros_node, lambda: bool(reports), 10.0), "no jump metrics published"
+    values = {kv.key: float(kv.value) for kv in reports[0].status[0].values}
+    assert values["plan_h_max_m"] == pytest.approx(plan.h_max_m, rel=1e-5)
+    assert logger.stop(signal.SIGTERM) == 0, logger.output()
+    bag = only_bag(tmp_path)
+    assert not needs_recovery(bag)
+    infos = []
+    for path in sorted(bag.glob("*.mcap")):
+        with open(path, "rb") as handle:
+            reader = make_reader(handle, decoder_factories=[DecoderFactory()])
+            for _, channel, _, msg in reader.iter_decoded_messages(log_time_order=False):
+                if channel.topic == names.JUMP_PLAN_INFO_TOPIC:
+                    infos.append(json.loads(msg.data))
+    (info,) = infos
+    assert info["model"] == "detailed_leg" and info["predicted_apex_m"] == plan.h_max_m
+    knee = plan.joint_limits["knee"]
+    assert info["limits"]["joints"]["knee"]["stall_torque_nm"] == knee.stall_torque_nm
+    assert info["limits"]["joints"]["knee"]["gear_ratio"] == knee.gear_ratio
+    out = tmp_path / "report"
+    capsys.readouterr()
+    assert report.main(["qddleg-report", str(bag), "--out", str(out)]) == 0
+    assert f"plan: model detailed_leg, predicted apex {plan.h_max_m:.4f} m" in (
+        capsys.readouterr().out)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["plan"]["model"] == "detailed_leg"
+    assert summary["plan"]["predicted_apex_m"] == pytest.approx(plan.h_max_m, rel=1e-12)
+
+
+def test_config_file_records_every_default_topic():
+    import yaml
+    from conftest import REPO
+
+    from qddleg_ros.force_logger_node import CONTRACT_TYPES, DEFAULT_TOPICS
+
+    configured = yaml.safe_load((REPO / "config" / "force_logger.yaml").read_text())
+    topics = configured["force_logger"]["ros__parameters"]["topics"]
+    assert topics == DEFAULT_TOPICS
+    assert set(CONTRACT_TYPES) <= set(DEFAULT_TOPICS)
+    assert {names.JUMP_PLAN_TOPIC, names.JUMP_PLAN_INFO_TOPIC} <= set(CONTRACT_TYPES)

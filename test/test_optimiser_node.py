@@ -210,3 +210,60 @@ def test_bad_params_file_fails_cleanly(start_node, tmp_path) -> None:
     assert not process.alive()
     assert process.process.returncode == 1
     assert "crouch_min_height_m" in process.output()
+
+
+def test_the_plan_describes_itself_for_both_models(start_node, ros_node) -> None:
+    """Issue 13: a late subscriber of /qddleg/jump_plan + /qddleg/jump_plan_info learns the
+    model, the limits, the predicted apex (a detailed plan's is not h_to + v_to^2/2g) and the
+    warm start; the client returns that described plan for either model."""
+    from std_msgs.msg import String
+
+    from qddleg_core.leg import config_path, load_leg_description
+    from qddleg_core.optimisation.detailed_leg import DetailedLegOptimiser
+    from qddleg_msgs_py.conversions import PlanPairing
+    from qddleg_msgs_py.names import JUMP_PLAN_INFO_TOPIC
+    from qddleg_msgs_py.qos import PLAN_INFO_QOS
+
+    process = start_node(
+        "optimiser", "--ros-args", "--params-file", str(CONFIG_FILE), "-p", "model:=detailed_leg"
+    )
+    leg = load_leg_description(config_path("leg.yaml"))
+    reference = DetailedLegOptimiser(leg, KneeExtensorConfig.load(CONFIG_FILE)).solve()
+    response = call_trigger(ros_node, timeout_s=60.0)
+    assert response.success, response.message
+    summary = json.loads(response.message)
+    assert summary["model"] == "detailed_leg"
+
+    pairing = PlanPairing()
+    updates = []
+    ros_node.create_subscription(
+        String, JUMP_PLAN_INFO_TOPIC, lambda m: updates.append(pairing.add_info(m)),
+        PLAN_INFO_QOS)
+    ros_node.create_subscription(
+        JointTrajectory, JUMP_PLAN_TOPIC, lambda m: updates.append(pairing.add_plan(m)),
+        PLAN_QOS)
+    assert spin_until(
+        ros_node, lambda: pairing.current is not None and pairing.current.described, 10.0
+    ), process.output()
+    plan = pairing.current.plan
+    assert plan.model == "detailed_leg"
+    assert plan.h_max_m == summary["h_max"]
+    assert plan.h_max_m == pytest.approx(reference.h_max_m, abs=1e-6)
+    assert plan.h_max_m < plan.take_off_apex_m - 0.02  # what the points alone would say
+    _, hip, knee = DetailedLegOptimiser(leg).limits_for()
+    assert plan.joint_limits["knee"].stall_torque_nm == knee.stall_torque_nm
+    assert plan.joint_limits["knee"].no_load_speed_rad_s == knee.no_load_speed_rad_s
+    assert plan.joint_limits["hip"].peak_torque_nm == hip.peak_torque_nm
+    assert plan.joint_limits["knee"].gear_ratio == leg.knee_actuator.gear_ratio
+    for key in ("z0", "alpha_1", "alpha_4", "stance_time_s", "node_count", "gear_ratio"):
+        assert plan.extras[key] == pytest.approx(reference.extras[key], rel=1e-5, abs=1e-9)
+
+    described = optimise(ros_node, timeout_s=60.0)
+    assert described.model == "detailed_leg" and described.h_max_m < described.take_off_apex_m
+    boxed = optimise(ros_node, timeout_s=60.0, model="knee_extensor", tau_max=9.7,
+                     omega_max=37.0)
+    assert boxed.model == "knee_extensor"
+    assert boxed.joint_limits["knee"].peak_torque_nm == 9.7
+    assert boxed.joint_limits["knee"].stall_torque_nm is None
+    assert boxed.h_max_m == pytest.approx(boxed.take_off_apex_m, rel=1e-9)
+    assert process.alive(), process.output()
