@@ -749,7 +749,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     summary["wall_time_s"] = time.monotonic() - start_wall
     planned = runs[-1]["planned"]
     predicted = {
-        "apex_m": float(planned["h_max"]),
+        "model": plan.model,  # the plan received with its info, equal to the reply's
+        "apex_m": float(plan.h_max_m),
         "take_off_velocity_m_s": float(planned["v_to"]),
         "take_off_height_m": float(planned["h_to"]),
         "stance_time_s": float(planned["stance_time"]),
