@@ -54,12 +54,20 @@ from qddleg_core.kinematics import inverse_kinematics
 from qddleg_core.leg import LegDescription
 from qddleg_core.optimisation._plan import plan_from_solution
 from qddleg_core.optimisation._warm_start import (
+    WARM_START_MAX_ITERATIONS,
     SolveOutcome,
     WarmStart,
     limits_grew,
     limits_near,
 )
-from qddleg_core.optimisation.knee_extensor import FORCE_ORDER, KneeExtensorConfig
+from qddleg_core.optimisation.knee_extensor import (
+    APEX_TOLERANCE_M,
+    FORCE_ORDER,
+    KneeExtensorConfig,
+    target_infeasible_reason,
+    trapezoid_weights,
+    validate_target_apex,
+)
 from qddleg_core.plan import JumpPlan
 from qddleg_core.validation import require_positive
 
@@ -257,6 +265,7 @@ class DetailedLegOptimiser:
         self._s = np.linspace(0.0, 1.0, c.node_count)
         self._basis = [bezier.bernstein_basis(FORCE_ORDER + k, self._s) for k in range(3)]
         self._previous: WarmStart | None = None
+        self._previous_target: WarmStart | None = None  # h_max_m holds its target apex
         start = time.perf_counter()
         self._build()
         self.build_time_s = time.perf_counter() - start
@@ -356,12 +365,18 @@ class DetailedLegOptimiser:
         groups.append(((h_n.T - self.min_height_m) / self.max_height_m, 0.0, ca.inf))
         # Take off moving up (the apex formula below holds only then; see knee_extensor).
         groups.append((zcd[n - 1 :], 0.0, ca.inf))
+        com_speed_to = zcd[-1]
+        h_max = h_n[-1] + com_speed_to**2 / (2.0 * GRAVITY_M_S2)
+        # The apex, last row: free when maximising, == target_apex_m in a target solve.
+        groups.append((h_max, -ca.inf, ca.inf))
         g = ca.vertcat(*[expr for expr, _, _ in groups])
         self._lbg = np.concatenate([np.full(int(e.shape[0]), lo) for e, lo, _ in groups])
         self._ubg = np.concatenate([np.full(int(e.shape[0]), hi) for e, _, hi in groups])
-
-        com_speed_to = zcd[-1]
-        h_max = h_n[-1] + com_speed_to**2 / (2.0 * GRAVITY_M_S2)
+        # Secondary objective of a target solve: sum_j int tau_j^2 dt, trapezoid times T_st.
+        trapezoid = ca.DM(trapezoid_weights(self._s))
+        joule_heat = stance * (
+            ca.dot(trapezoid, tau_n[0, :].T ** 2) + ca.dot(trapezoid, tau_n[1, :].T ** 2)
+        )
         lbx = np.full(self.variable_count, -np.inf)
         ubx = np.full(self.variable_count, np.inf)
         lbx[0], ubx[0] = -self.max_height_m, 2.0 * self.max_height_m
@@ -369,7 +384,10 @@ class DetailedLegOptimiser:
         lbx[6 : 6 + 2 * n] = np.tile([self.hip_bounds[0], self.knee_bounds[0]], n)
         ubx[6 : 6 + 2 * n] = np.tile([self.hip_bounds[1], self.knee_bounds[1]], n)
         self._lbx, self._ubx = lbx, ubx
-        problem = {"x": x, "p": p, "f": -h_max, "g": g}
+        # heat_weight 0: maximise h_max (the default); 1: least Joule heat (a target solve).
+        heat_weight = ca.SX.sym("heat_weight")
+        objective = (1.0 - heat_weight) * (-h_max) + heat_weight * joule_heat
+        problem = {"x": x, "p": ca.vertcat(p, heat_weight), "f": objective, "g": g}
         common: dict[str, Any] = {
             "print_time": False,
             "error_on_fail": False,
@@ -385,6 +403,7 @@ class DetailedLegOptimiser:
             [x, p],
             [h_n.T, hd_n.T, fz, tau_n[0, :].T, tau_n[1, :].T, h_max, zcd, rail_n.T],
         )
+        self._joule_heat = ca.Function("joule_heat", [x, p], [joule_heat])
         self._node = node
         self._residual = ca.Function("residual", [q], [position_residual, jac])
 
@@ -469,6 +488,7 @@ class DetailedLegOptimiser:
     def reset(self) -> None:
         """Forget the previous solution (the next solve without warm start starts cold)."""
         self._previous = None
+        self._previous_target = None
 
     def limits_for(
         self,
@@ -497,8 +517,12 @@ class DetailedLegOptimiser:
         warm_start: JumpPlan | None = None,
         tau_max_nm: float | None = None,
         omega_max_rad_s: float | None = None,
+        target_apex_m: float | None = None,
     ) -> JumpPlan:
-        """Maximise the jump under the motor curve through ``gear_ratio`` (or a box).
+        """Maximise the jump under the motor curve through ``gear_ratio`` (or a box), or jump
+        to ``target_apex_m`` (> 0; None or 0 maximises) with the least Joule heat (as
+        :meth:`KneeExtensorOptimiser.solve`, apex = this model's ``h_max``; lowest target: the
+        hip height at the knee's extension limit, ``max_height_m``).
 
         Args:
             gear_ratio: External gear ratio of both joints (default: the leg's); scales the
@@ -507,6 +531,9 @@ class DetailedLegOptimiser:
                 if it is a success solved at nearby limits (``config.warm_start_limit_ratio``).
             tau_max_nm: With ``omega_max_rad_s``: a box of limits instead of the motor curve.
             omega_max_rad_s: See ``tau_max_nm``.
+            target_apex_m: The apex to jump to (m); a target above the highest feasible apex
+                or not above ``max_height_m`` gives ``success=False`` with the reason naming
+                the highest feasible apex. Negative or non-finite: ConfigError.
 
         Returns:
             A :class:`JumpPlan` (``z_m`` hip height, ``z_dot_m_s`` hip speed, torques at the
@@ -515,6 +542,9 @@ class DetailedLegOptimiser:
             ``warm_started`` and ``cold_checked`` (1 or 0).
         """
         ratio, hip, knee = self.limits_for(gear_ratio, tau_max_nm, omega_max_rad_s)
+        target = validate_target_apex(target_apex_m)
+        if target > 0.0:
+            return self._solve_target(target, warm_start, gear_ratio, tau_max_nm, omega_max_rad_s)
         params = np.array([ratio, *hip.parameters(), *knee.parameters()])
         limits = tuple(float(v) for v in params)
         start = time.perf_counter()
@@ -556,6 +586,93 @@ class DetailedLegOptimiser:
             },
         )
 
+    def _solve_target(
+        self,
+        target: float,
+        warm_start: JumpPlan | None,
+        gear_ratio: float | None,
+        tau_max_nm: float | None,
+        omega_max_rad_s: float | None,
+    ) -> JumpPlan:
+        """Jump to ``target`` with the least Joule heat: the policy of
+        :meth:`KneeExtensorOptimiser._solve_target` (maximum first, reused at equal limits;
+        infeasible targets fail naming the highest feasible apex; start from the previous
+        target solution at these limits or the maximum's, checked by a cold solve if it failed
+        or took more than ``WARM_START_MAX_ITERATIONS``)."""
+        ratio, hip, knee = self.limits_for(gear_ratio, tau_max_nm, omega_max_rad_s)
+        params = np.array([ratio, *hip.parameters(), *knee.parameters()])
+        limits = tuple(float(v) for v in params)
+        start = time.perf_counter()
+        iterations = 0
+        previous = self._previous
+        if warm_start is not None or previous is None or previous.limits != limits:
+            maximum = self.solve(gear_ratio, warm_start, tau_max_nm, omega_max_rad_s)
+            iterations += maximum.iterations
+            if not maximum.success:
+                return dataclasses.replace(
+                    maximum,
+                    status=f"maximum-height solve failed: {maximum.status}",
+                    solve_time_s=time.perf_counter() - start,
+                    extras={**maximum.extras, "target_apex_m": target},
+                )
+            previous = self._previous
+        assert previous is not None
+        highest = previous.h_max_m
+        extras = {
+            "target_apex_m": target,
+            "highest_feasible_apex_m": highest,
+            "warm_started": 0.0,
+            "cold_checked": 0.0,
+        }
+        reason = target_infeasible_reason(target, self.max_height_m, highest)
+        if reason is not None or target >= highest - APEX_TOLERANCE_M:
+            return self._plan(
+                previous.x,
+                params,
+                ratio,
+                hip,
+                knee,
+                reason is None,
+                reason or "Solve_Succeeded",
+                iterations,
+                time.perf_counter() - start,
+                {**extras, "target_infeasible": float(reason is not None)},
+            )
+        near = self._previous_target
+        if near is None or near.limits != limits:
+            near = previous
+        outcome = self._run(near.x, params, warm=True, target_apex_m=target)
+        iterations += outcome.iterations
+        if not outcome.success or outcome.iterations > WARM_START_MAX_ITERATIONS:
+            cold = self._run(self.initial_guess(), params, warm=False, target_apex_m=target)
+            iterations += cold.iterations
+            extras["cold_checked"] = 1.0
+            if cold.success and (
+                not outcome.success
+                or self._joule_heat_of(cold.x, params)
+                <= self._joule_heat_of(outcome.x, params) + 1e-12
+            ):
+                outcome = cold
+        extras["warm_started"] = float(outcome.success and outcome.warm)
+        if outcome.success:
+            self._previous_target = WarmStart(outcome.x, None, None, limits, target)
+        return self._plan(
+            outcome.x,
+            params,
+            ratio,
+            hip,
+            knee,
+            outcome.success,
+            outcome.status,
+            iterations,
+            time.perf_counter() - start,
+            {**extras, "target_infeasible": 0.0},
+        )
+
+    def _joule_heat_of(self, x: np.ndarray, params: np.ndarray) -> float:
+        """The Joule-heat proxy sum_j int tau_j^2 dt of a decision vector (N^2 m^2 s)."""
+        return float(np.asarray(self._joule_heat(x, params)).reshape(-1)[0])
+
     def _warm_start_for(
         self,
         limits: tuple[float, ...],
@@ -585,15 +702,22 @@ class DetailedLegOptimiser:
             return None
         return WarmStart(x0, None, None, recorded, float(warm_start.h_max_m))
 
-    def _run(self, x0: np.ndarray, params: np.ndarray, warm: bool) -> SolveOutcome:
-        """One IPOPT run from ``x0`` (clipped into the bounds)."""
+    def _run(
+        self, x0: np.ndarray, params: np.ndarray, warm: bool, target_apex_m: float = 0.0
+    ) -> SolveOutcome:
+        """One IPOPT run from ``x0`` (clipped into the bounds); a target > 0 fixes the apex (the
+        last constraint row) and minimises the Joule-heat proxy instead of maximising."""
+        lbg, ubg = self._lbg, self._ubg
+        if target_apex_m > 0.0:
+            lbg, ubg = lbg.copy(), ubg.copy()
+            lbg[-1] = ubg[-1] = target_apex_m
         result = self._solver(
             x0=np.clip(x0, self._lbx, self._ubx),
-            p=params,
+            p=np.append(params, 1.0 if target_apex_m > 0.0 else 0.0),  # [..., heat_weight]
             lbx=self._lbx,
             ubx=self._ubx,
-            lbg=self._lbg,
-            ubg=self._ubg,
+            lbg=lbg,
+            ubg=ubg,
         )
         stats = self._solver.stats()
         x_opt = np.asarray(result["x"]).reshape(-1)
@@ -639,6 +763,7 @@ class DetailedLegOptimiser:
             "hip_peak_torque_nm": hip.peak_torque_nm,
             "knee_peak_torque_nm": knee.peak_torque_nm,
             **(run_extras or {}),
+            "joule_heat_proxy_nm2s": self._joule_heat_of(x_opt, params) if success else math.nan,
         }
         return plan_from_solution(
             x_opt,

@@ -32,6 +32,7 @@ that was solved at nearby limits, else cold (:mod:`qddleg_core.optimisation._war
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -50,6 +51,7 @@ from qddleg_core.kinematics import foot_jacobian, knee_extensor_pose
 from qddleg_core.optimisation._plan import plan_from_solution
 from qddleg_core.optimisation._warm_start import (
     WARM_START_LIMIT_RATIO,
+    WARM_START_MAX_ITERATIONS,
     SolveOutcome,
     WarmStart,
     limits_grew,
@@ -218,9 +220,62 @@ class KneeExtensorConfig:
         return cls.from_mapping(data or {})
 
 
-SERVICE_PARAMETERS: tuple[str, ...] = ("model", "leg_description")
+SERVICE_PARAMETERS: tuple[str, ...] = ("model", "leg_description", "target_apex_m")
 """Parameters of the optimiser node in ``config/optimiser.yaml`` that choose the model (and
-its leg) rather than configure it; :meth:`KneeExtensorConfig.load` skips them."""
+its leg) or the solve's goal (``target_apex_m``, an argument of ``solve``) rather than configure
+the NLP; :meth:`KneeExtensorConfig.load` skips them."""
+
+APEX_TOLERANCE_M = 1e-6
+"""A target apex within this of the highest feasible apex is that maximum (m): its plan is the
+maximum-height plan, no target solve (the equality would sit on the edge of the feasible set)."""
+
+
+def validate_target_apex(target_apex_m: Any) -> float:
+    """The requested apex as a float: 0 (or None) = maximise; otherwise finite and > 0 (m).
+
+    Raises:
+        ConfigError: a negative, non-finite or non-numeric target.
+    """
+    if target_apex_m is None:
+        return 0.0
+    value = require_finite("target_apex_m", target_apex_m)
+    if value < 0.0:
+        raise ConfigError(
+            "target_apex_m", f"must be >= 0 (0 = maximise the apex), got {target_apex_m!r}"
+        )
+    return value
+
+
+def trapezoid_weights(unit_time: np.ndarray) -> np.ndarray:
+    """Trapezoid-rule weights of nodes on [0, 1] (sum 1): times T_st they integrate over time."""
+    steps = np.diff(unit_time)
+    weights = np.zeros_like(unit_time)
+    weights[:-1] += steps / 2.0
+    weights[1:] += steps / 2.0
+    return weights
+
+
+def target_infeasible_reason(
+    target_apex_m: float, lowest_apex_m: float, highest_apex_m: float
+) -> str | None:
+    """Why a target apex cannot be planned at these limits, or None if it is in range.
+
+    The range is ``(lowest, highest]``: ``highest`` is the maximum-height plan's apex, ``lowest``
+    the hip height with the leg at its extension limit (a lower apex does not lift the foot off
+    the ground: no jump; see docs/optimiser.md).
+    """
+    if target_apex_m > highest_apex_m + APEX_TOLERANCE_M:
+        return (
+            f"target apex {target_apex_m:.6f} m is above the highest feasible apex "
+            f"{highest_apex_m:.6f} m at these limits"
+        )
+    if target_apex_m <= lowest_apex_m:
+        return (
+            f"target apex {target_apex_m:.6f} m is not above the extended leg's hip height "
+            f"{lowest_apex_m:.6f} m (the foot would not leave the ground); feasible apexes are "
+            f"above that, up to the highest feasible apex {highest_apex_m:.6f} m"
+        )
+    return None
 
 
 def validate_config(config: KneeExtensorConfig) -> None:
@@ -329,6 +384,7 @@ class KneeExtensorOptimiser:
         self._basis_velocity = bezier.bernstein_basis(FORCE_ORDER + 1, self._s)
         self._basis_position = bezier.bernstein_basis(FORCE_ORDER + 2, self._s)
         self._previous: WarmStart | None = None
+        self._previous_target: WarmStart | None = None  # h_max_m holds its target apex
         self.build_time_s = 0.0
         start = time.perf_counter()
         self._build()
@@ -397,6 +453,11 @@ class KneeExtensorOptimiser:
         tau_hip = -(length * c1 + length * c12) * fz
         tau_knee = -(length * c12) * fz
         tau_max, omega_max = p[0], p[1]
+        h_max = z[-1] + zd[-1] ** 2 / (2.0 * GRAVITY_M_S2)
+        # Secondary objective of a target-apex solve: the copper-loss proxy sum_j int tau_j^2 dt
+        # (trapezoid over the nodes times T_st); docs/optimiser.md, "Jump to a height".
+        trapezoid = ca.DM(trapezoid_weights(self._s))
+        joule_heat = stance * (ca.dot(trapezoid, tau_hip**2) + ca.dot(trapezoid, tau_knee**2))
 
         inner = slice(1, n - 1)  # F(0) = M g and F(T) = 0 hold by construction
         groups = [
@@ -412,6 +473,9 @@ class KneeExtensorOptimiser:
             # Take off moving up: eq. 2.6 counts v_to^2, so without this bound a body falling
             # at take-off scores its falling speed as height (docs/optimiser.md, "Warm starts").
             ("take_off_speed", zd[n - 1 :], 0.0, ca.inf),
+            # The apex: free when maximising, == target_apex_m in a target solve (its bounds
+            # are set per solve, _constraint_bounds).
+            ("apex", h_max, -ca.inf, ca.inf),
         ]
         g_parts, lbg, ubg = [], [], []
         self._g_index: dict[str, slice] = {}
@@ -424,7 +488,6 @@ class KneeExtensorOptimiser:
             self._g_index[name] = slice(offset, offset + size)
             offset += size
         g = ca.vertcat(*g_parts)
-        h_max = z[-1] + zd[-1] ** 2 / (2.0 * GRAVITY_M_S2)
         self._lbg = np.array(lbg, dtype=float)
         self._ubg = np.array(ubg, dtype=float)
 
@@ -437,7 +500,10 @@ class KneeExtensorOptimiser:
         ubx[qs] = np.tile([c.hip_position_max_rad, c.knee_upper_rad], n)
         self._lbx, self._ubx = lbx, ubx
 
-        problem = {"x": x, "p": p, "f": -h_max, "g": g}
+        # heat_weight 0: maximise h_max (the default); 1: least Joule heat (a target solve).
+        heat_weight = ca.SX.sym("heat_weight")
+        objective = (1.0 - heat_weight) * (-h_max) + heat_weight * joule_heat
+        problem = {"x": x, "p": ca.vertcat(p, heat_weight), "f": objective, "g": g}
         common: dict[str, Any] = {
             "print_time": False,
             "error_on_fail": False,
@@ -463,6 +529,7 @@ class KneeExtensorOptimiser:
         self._solver_warm = ca.nlpsol("knee_extensor_warm", "ipopt", problem, warm)
         self._trajectory = ca.Function("trajectory", [x], [z, zd, fz, tau_hip, tau_knee, h_max])
         self._h_max = ca.Function("h_max", [x], [h_max])
+        self._joule_heat = ca.Function("joule_heat", [x], [joule_heat])
 
     # --- initial guesses -------------------------------------------------------------------
 
@@ -535,14 +602,21 @@ class KneeExtensorOptimiser:
     def reset(self) -> None:
         """Forget the previous solution (the next solve starts cold)."""
         self._previous = None
+        self._previous_target = None
 
     def solve(
         self,
         tau_max_nm: float | None = None,
         omega_max_rad_s: float | None = None,
         warm_start: JumpPlan | None = None,
+        target_apex_m: float | None = None,
     ) -> JumpPlan:
-        """Maximise h_max under the given limits (defaults: the config's).
+        """Maximise h_max under the given limits (defaults: the config's), or jump to a target.
+
+        ``target_apex_m`` None or 0 maximises. A target > 0 plans a jump whose apex equals it
+        with the least Joule heat (:meth:`_solve_target`, docs/optimiser.md "Jump to a
+        height"): the maximum at these limits is solved first (or reused), which tells
+        feasibility and warm-starts the target solve.
 
         Starts from ``warm_start`` if given, else from the previous successful solution, else
         from :meth:`initial_guess` (cold). The policy (:mod:`._warm_start`): a start is used only
@@ -557,7 +631,8 @@ class KneeExtensorOptimiser:
             came from a warm start, ``extras["cold_checked"]`` 1 if a cold solve checked it.
 
         Raises:
-            ConfigError: invalid limits (not finite/positive, or unable to lift the weight).
+            ConfigError: invalid limits (not finite/positive, or unable to lift the weight), or
+                a negative or non-finite ``target_apex_m``.
             ValueError: ``warm_start`` lacks the extras a warm start needs.
         """
         c = self.config
@@ -566,6 +641,9 @@ class KneeExtensorOptimiser:
             c.tau_max_nm if tau_max_nm is None else tau_max_nm,
             c.omega_max_rad_s if omega_max_rad_s is None else omega_max_rad_s,
         )
+        target = validate_target_apex(target_apex_m)
+        if target > 0.0:
+            return self._solve_target(tau, omega, target, warm_start)
         params = np.array([tau, omega])
         start = time.perf_counter()
         warm = self._warm_start_for((tau, omega), warm_start)
@@ -601,6 +679,103 @@ class KneeExtensorOptimiser:
             },
         )
 
+    def _solve_target(
+        self, tau: float, omega: float, target: float, warm_start: JumpPlan | None
+    ) -> JumpPlan:
+        """Jump to ``target`` (m) with the least Joule heat at limits ``tau``, ``omega``.
+
+        The maximum-height solution at exactly these limits is reused if it is the previous
+        solve, else solved (``warm_start`` then starts it, as in :meth:`solve`). A target above
+        its apex (by more than ``APEX_TOLERANCE_M``) or not above the extended leg's hip height
+        gives ``success=False`` with the reason naming the highest feasible apex
+        (``extras["highest_feasible_apex_m"]``, ``extras["target_infeasible"]`` 1). A target
+        within ``APEX_TOLERANCE_M`` of the maximum returns the maximum's plan. Otherwise the
+        target NLP (apex == target, objective the Joule-heat proxy) starts, primal only under
+        the cold barrier settings, from the previous target solution at these limits if there
+        is one, else from the maximum's solution. If that run fails or takes more than
+        ``WARM_START_MAX_ITERATIONS`` (it wandered far), the cold guess is solved too
+        (``cold_checked`` 1) and the success with the lower Joule heat returned (measured at
+        9.7 N m / 37 rad/s: from the maximum 17-23 iterations for most targets, 133-143 or a
+        failure for some; cold 23-41, to the same optimum; docs/optimiser.md).
+        """
+        start = time.perf_counter()
+        iterations = 0
+        previous = self._previous
+        if warm_start is not None or previous is None or previous.limits != (tau, omega):
+            maximum = self.solve(tau, omega, warm_start)
+            iterations += maximum.iterations
+            if not maximum.success:
+                return dataclasses.replace(
+                    maximum,
+                    status=f"maximum-height solve failed: {maximum.status}",
+                    solve_time_s=time.perf_counter() - start,
+                    extras={**maximum.extras, "target_apex_m": target},
+                )
+            previous = self._previous
+        assert previous is not None
+        highest = previous.h_max_m
+        extras = {
+            "target_apex_m": target,
+            "highest_feasible_apex_m": highest,
+            "warm_started": 0.0,
+            "cold_checked": 0.0,
+        }
+        params = np.array([tau, omega])
+        reason = target_infeasible_reason(target, self.config.max_height_m, highest)
+        if reason is not None or target >= highest - APEX_TOLERANCE_M:
+            return self._plan_from_solution(
+                previous.x,
+                tau,
+                omega,
+                reason is None,
+                reason or "Solve_Succeeded",
+                iterations,
+                time.perf_counter() - start,
+                {**extras, "target_infeasible": float(reason is not None)},
+            )
+        near = self._previous_target
+        if near is None or near.limits != (tau, omega):
+            near = previous
+        outcome = dataclasses.replace(
+            self._run(self._solver_cold, near.x, params, {}, target), warm=True
+        )
+        iterations += outcome.iterations
+        if not outcome.success or outcome.iterations > WARM_START_MAX_ITERATIONS:
+            cold = self._run(self._solver_cold, self.initial_guess(), params, {}, target)
+            iterations += cold.iterations
+            extras["cold_checked"] = 1.0
+            if cold.success and (
+                not outcome.success
+                or self._joule_heat_of(cold.x) <= self._joule_heat_of(outcome.x) + 1e-12
+            ):
+                outcome = dataclasses.replace(cold, warm=False)
+        extras["warm_started"] = float(outcome.success and outcome.warm)
+        if outcome.success:
+            self._previous_target = WarmStart(outcome.x, None, None, (tau, omega), target)
+        return self._plan_from_solution(
+            outcome.x,
+            tau,
+            omega,
+            outcome.success,
+            outcome.status,
+            iterations,
+            time.perf_counter() - start,
+            {**extras, "target_infeasible": 0.0},
+        )
+
+    def _joule_heat_of(self, x: np.ndarray) -> float:
+        """The Joule-heat proxy sum_j int tau_j^2 dt of a decision vector (N^2 m^2 s)."""
+        return float(np.asarray(self._joule_heat(x)).reshape(-1)[0])
+
+    def _constraint_bounds(self, target_apex_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """``lbg``, ``ubg``: the apex row free (maximise, target 0) or fixed at the target."""
+        if target_apex_m <= 0.0:
+            return self._lbg, self._ubg
+        lbg, ubg = self._lbg.copy(), self._ubg.copy()
+        lbg[self._g_index["apex"]] = target_apex_m
+        ubg[self._g_index["apex"]] = target_apex_m
+        return lbg, ubg
+
     def _warm_start_for(
         self, limits: tuple[float, float], warm_start: JumpPlan | None
     ) -> WarmStart | None:
@@ -620,16 +795,23 @@ class KneeExtensorOptimiser:
         return candidate
 
     def _run(
-        self, solver: Any, x0: np.ndarray, params: np.ndarray, multipliers: dict[str, np.ndarray]
+        self,
+        solver: Any,
+        x0: np.ndarray,
+        params: np.ndarray,
+        multipliers: dict[str, np.ndarray],
+        target_apex_m: float = 0.0,
     ) -> SolveOutcome:
-        """One IPOPT run from ``x0`` (clipped into the bounds)."""
+        """One IPOPT run from ``x0`` (clipped into the bounds); a target > 0 fixes the apex and
+        minimises the Joule-heat proxy instead of maximising the apex."""
+        lbg, ubg = self._constraint_bounds(target_apex_m)
         result = solver(
             x0=np.clip(x0, self._lbx, self._ubx),
-            p=params,
+            p=np.append(params, 1.0 if target_apex_m > 0.0 else 0.0),  # [..., heat_weight]
             lbx=self._lbx,
             ubx=self._ubx,
-            lbg=self._lbg,
-            ubg=self._ubg,
+            lbg=lbg,
+            ubg=ubg,
             **multipliers,
         )
         stats = solver.stats()
@@ -661,6 +843,8 @@ class KneeExtensorOptimiser:
         z, zd, fz, tau_hip, tau_knee, h_max = (
             np.asarray(v).reshape(-1) for v in self._trajectory(x_opt)
         )
+        heat = self._joule_heat_of(x_opt) if success else math.nan
+        extras = {**(extras or {}), "joule_heat_proxy_nm2s": heat}
         return plan_from_solution(
             x_opt,
             self._s,
