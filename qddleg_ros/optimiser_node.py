@@ -8,8 +8,12 @@ stand's controller accepts).
 * Service ``/qddleg/optimise`` (std_srvs/srv/Trigger): solves with the current parameters;
   replies ``success=True`` and a JSON summary in ``message`` (keys ``h_max``, ``h_to``,
   ``v_to``, ``stance_time``, ``solve_time_ms``, ``iterations``, ``status``, ``warm_started``,
-  ``cold_checked`` ...; SI units), or ``success=False`` and the reason (nothing is published
-  then).
+  ``cold_checked``, ``target_apex_m``, ``joule_heat_proxy_nm2s`` ...; SI units), or
+  ``success=False`` and the reason (nothing is published then).
+* ``target_apex_m`` (m): 0 maximises the apex; a target > 0 plans a jump to that apex with the
+  least Joule heat (``solve(target_apex_m=...)``, docs/optimiser.md "Jump to a height"). An
+  infeasible target fails with a reason naming the highest feasible apex. It is an argument of
+  the solve, not of the model: changing it never rebuilds the NLP.
 * Topic ``/qddleg/jump_plan`` (trajectory_msgs/JointTrajectory, transient-local reliable): the
   latest plan (joints rail/hip/knee; see :mod:`qddleg_msgs_py.conversions`).
 * Topic ``/diagnostics`` at 1 Hz.
@@ -74,6 +78,15 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
         "",
         "detailed_leg: the leg description YAML (a path, or a name in config/; '' = "
         "config/leg.yaml), the one the bridge and the controller use",
+    ),
+    ParameterSpec(
+        "target_apex_m",
+        0.0,
+        "apex of the planned jump (m): 0 = maximise the apex; > 0 = jump to this apex with the "
+        "least Joule heat (sum over joints of int tau^2 dt); fails, naming the highest feasible "
+        "apex, if it cannot be reached",
+        0.0,
+        10.0,
     ),
     ParameterSpec(
         "body_mass_kg", _DEFAULTS.body_mass_kg, "lumped mass M on the rail (kg)", 1e-3, 100.0
@@ -238,6 +251,7 @@ class OptimiserNode(Node):
             config = config_from_parameters(values)
         except ConfigError as error:  # cannot happen after validation, but never crash
             return False, f"invalid parameters: {error}"
+        target = float(values["target_apex_m"])
         with self._lock:
             model = _model_key(config, values)
             if model != self._model:
@@ -253,25 +267,39 @@ class OptimiserNode(Node):
                 self._model_name = str(values["model"])
             try:
                 if isinstance(self._optimiser, DetailedLegOptimiser):
-                    plan = self._optimiser.solve()
+                    plan = self._optimiser.solve(target_apex_m=target)
                 else:
-                    plan = self._optimiser.solve(config.tau_max_nm, config.omega_max_rad_s)
+                    plan = self._optimiser.solve(
+                        config.tau_max_nm, config.omega_max_rad_s, target_apex_m=target
+                    )
             except ConfigError as error:
                 return False, f"invalid limits: {error}"
         self._solves += 1
         if not plan.success:
             self._failures += 1
-            self._last_error = f"solver failed: {plan.status}"
+            infeasible = bool(plan.extras.get("target_infeasible", 0.0))
+            prefix = "target infeasible" if infeasible else "solver failed"
+            self._last_error = f"{prefix}: {plan.status}"
             self.get_logger().warning(self._last_error)
-            return False, json.dumps(
-                {"error": self._last_error, "status": plan.status, "iterations": plan.iterations}
-            )
+            reply: dict[str, Any] = {
+                "error": self._last_error,
+                "status": plan.status,
+                "iterations": plan.iterations,
+                "target_apex_m": target,
+            }
+            if "highest_feasible_apex_m" in plan.extras:
+                reply["highest_feasible_apex_m"] = plan.extras["highest_feasible_apex_m"]
+            return False, json.dumps(reply)
         self._last_error = ""
         self._plan_publisher.publish(jump_plan_to_msg(plan, self._now_s()))
         summary = plan.summary()
         summary["model"] = self._model_name
         for key in ("warm_started", "cold_checked"):  # how this optimum was found (issue 12)
             summary[key] = bool(plan.extras.get(key, 0.0))
+        summary["target_apex_m"] = target  # 0: maximised
+        summary["joule_heat_proxy_nm2s"] = plan.extras.get("joule_heat_proxy_nm2s", float("nan"))
+        if "highest_feasible_apex_m" in plan.extras:
+            summary["highest_feasible_apex_m"] = plan.extras["highest_feasible_apex_m"]
         self._last_summary = summary
         return True, json.dumps(summary)
 

@@ -18,6 +18,11 @@ take-off speed must be within 10 % of the plan (exit code 1 otherwise).
 optimiser service plans with its detailed-leg model (default: link masses, rotor inertia, the
 motor's line), or with ``--realistic-planner box`` with the knee-extensor model under the
 largest box inside the line. The tool never publishes a plan itself.
+
+``--target-apex H`` sets the optimiser's ``target_apex_m`` parameter at bring-up: the service
+plans a jump to the apex ``H`` (m) with the least Joule heat instead of the highest jump
+(docs/optimiser.md "Jump to a height"); an infeasible target stops the tool with the service's
+reason (it names the highest feasible apex).
 """
 
 from __future__ import annotations
@@ -666,6 +671,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 f"knee-extensor plan inside the motor's line: box {torque:.2f} N m / "
                 f"{speed:.1f} rad/s"
             )
+    if args.target_apex is not None:
+        optimiser["target_apex_m"] = args.target_apex
     extra = {
         "force-logger": {"autostart": False, "output_dir": str((out / "bags").resolve())},
         "optimiser": optimiser,
@@ -680,6 +687,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "command_mode": args.command_mode,
         "timing": args.timing,
         "planner": "detailed_leg" if optimiser.get("model") == "detailed_leg" else "knee_extensor",
+        "target_apex_m": args.target_apex,
         "nodes_log": str(log_path),
         "ros_domain_id": int(os.environ["ROS_DOMAIN_ID"]),
     }
@@ -877,6 +885,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="realistic stand: the optimiser service's detailed-leg model (link masses, rotor "
         "inertia, the motor's line), or its knee-extensor model under the largest box inside "
         "the line",
+    )
+    parser.add_argument(
+        "--target-apex",
+        type=_positive,
+        default=None,
+        metavar="METRES",
+        help="plan a jump to this apex of the carriage (m) with the least Joule heat (the "
+        "optimiser's target_apex_m) instead of the highest jump",
     )
     parser.add_argument(
         "--domain-id",
