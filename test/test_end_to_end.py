@@ -151,3 +151,15 @@ def test_realistic_stand_jumps_the_detailed_plan_of_the_service(tmp_path):
     assert summary["leg_description"] == str(config_path("leg.yaml"))
     check_jump(summary, 0.05)
     check_commanded_torques_inside_the_envelope(summary)
+
+
+def test_lockstep_jump_to_a_target_apex(tmp_path):
+    """Issue 13: ``--target-apex 0.6`` plans the least-heat jump to 0.6 m; the carriage's
+    measured apex is within 5 % of the target."""
+    summary = run_jump(tmp_path, "--timing", "lockstep", "--target-apex", "0.6")
+    assert summary["target_apex_m"] == 0.6
+    assert summary["thesis_plan"]["target_apex_m"] == 0.6
+    assert summary["predicted"]["apex_m"] == pytest.approx(0.6, abs=1e-6)
+    check_jump(summary, 0.05)
+    for run in summary["runs"]:
+        assert run["apex_m"] == pytest.approx(0.6, rel=0.05)

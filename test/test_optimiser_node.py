@@ -210,3 +210,52 @@ def test_bad_params_file_fails_cleanly(start_node, tmp_path) -> None:
     assert not process.alive()
     assert process.process.returncode == 1
     assert "crouch_min_height_m" in process.output()
+
+
+def test_target_apex_over_ros(start_node, ros_node) -> None:
+    """Issue 13 over ROS: target_apex_m 0.6 -> a plan to 0.6 m; 5.0 -> success=false naming
+    the highest feasible apex (the in-process maximum); -1 -> refused, the node keeps 0.6. Only
+    the target changes: the NLP is never rebuilt."""
+    process = start_node("optimiser", "--ros-args", "--params-file", str(CONFIG_FILE))
+    reference = KneeExtensorOptimiser(KneeExtensorConfig.load(CONFIG_FILE))
+    maximum = reference.solve()
+    expected = reference.solve(target_apex_m=0.6)
+    assert maximum.success and expected.success
+
+    set_optimiser_parameters(ros_node, target_apex_m=0.6)
+    response = call_trigger(ros_node, timeout_s=30.0)
+    assert response.success, response.message
+    summary = json.loads(response.message)
+    assert summary["target_apex_m"] == 0.6
+    assert summary["h_max"] == pytest.approx(0.6, abs=1e-6)
+    assert summary["highest_feasible_apex_m"] == pytest.approx(maximum.h_max_m, abs=1e-6)
+    assert summary["joule_heat_proxy_nm2s"] == pytest.approx(
+        expected.extras["joule_heat_proxy_nm2s"], rel=1e-4
+    )
+    assert summary["joule_heat_proxy_nm2s"] < maximum.extras["joule_heat_proxy_nm2s"]
+    plan = optimise(ros_node, timeout_s=30.0)  # the published plan is the target's
+    assert plan.h_max_m == pytest.approx(0.6, abs=1e-6)
+    np.testing.assert_allclose(plan.z_m, expected.z_m, atol=1e-5)
+
+    set_optimiser_parameters(ros_node, target_apex_m=5.0)
+    response = call_trigger(ros_node, timeout_s=30.0)
+    assert not response.success
+    reply = json.loads(response.message)
+    assert "highest feasible apex" in reply["error"]
+    assert f"{maximum.h_max_m:.6f} m" in reply["error"]
+    assert reply["highest_feasible_apex_m"] == pytest.approx(maximum.h_max_m, abs=1e-6)
+
+    set_optimiser_parameters(ros_node, target_apex_m=0.6)
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(OptimiseError, match="target_apex_m"):
+            set_optimiser_parameters(ros_node, target_apex_m=bad)
+    assert get_parameter(ros_node, "target_apex_m") == 0.6
+    response = call_trigger(ros_node, timeout_s=30.0)
+    assert response.success and json.loads(response.message)["h_max"] == pytest.approx(0.6)
+
+    set_optimiser_parameters(ros_node, target_apex_m=0.0)  # back to maximising
+    response = call_trigger(ros_node, timeout_s=30.0)
+    assert json.loads(response.message)["h_max"] == pytest.approx(maximum.h_max_m, abs=1e-6)
+    assert process.alive(), process.output()
+    assert "optimiser ready" in process.output()  # its log is read ...
+    assert "rebuilding the NLP" not in process.output()  # ... and holds no rebuild
