@@ -53,8 +53,9 @@ def maximum(optimiser: KneeExtensorOptimiser) -> JumpPlan:
 def integrate_com(plan: JumpPlan, total_mass_kg: float) -> tuple[float, float]:
     """Height and speed at take-off of ``z'' = F/M - g`` from rest at ``z0`` (solve_ivp)."""
     stance = plan.extras["stance_time_s"]
-    coefficients = [total_mass_kg * GRAVITY_M_S2, *(plan.extras[f"alpha_{i}"] for i in range(1, 5))]
-    force = BPoly(np.array([*coefficients, 0.0])[:, None], [0.0, stance])
+    alphas = [plan.extras[f"alpha_{i}"] for i in range(1, 5)]
+    coefficients = np.array([total_mass_kg * GRAVITY_M_S2, *alphas, 0.0])
+    force = BPoly(coefficients[:, None], [0.0, stance])
     result = solve_ivp(
         lambda t, y: [y[1], float(force(t)) / total_mass_kg - GRAVITY_M_S2],
         (0.0, stance),
