@@ -24,8 +24,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--port", type=int, default=49152,
                         help="RDT UDP port (default %(default)s)")
     parser.add_argument("--rate-hz", type=float, default=1000.0, help="records per second")
-    parser.add_argument("--counts-per-force", type=float, default=1e6, help="counts per N")
-    parser.add_argument("--counts-per-torque", type=float, default=1e6, help="counts per N m")
+    parser.add_argument("--counts-per-force", type=float, default=1e6,
+                        help="cfgcpf: counts per force unit (N)")
+    parser.add_argument("--counts-per-torque", type=float, default=1e6,
+                        help="cfgcpt: counts per torque unit (--torque-unit)")
     parser.add_argument("--weight-n", type=float, default=6.47,
                         help="steady load pressing on the sensor (N)")
     parser.add_argument("--pulse-n", type=float, default=0.0, help="extra load of the pulse (N)")
@@ -42,6 +44,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="stop sending this long after streaming starts (0: never)")
     parser.add_argument("--garbage-every", type=int, default=0,
                         help="send a malformed packet every n-th record (0: never)")
+    parser.add_argument("--http-port", type=int, default=80,
+                        help="TCP port of the calibration page /netftapi2.xml (default "
+                             "%(default)s as a box; 0: any free port, -1: none)")
+    parser.add_argument("--torque-unit", default="Nm",
+                        help="the box's torque unit scfgtu, counts per torque are per it "
+                             "(default %(default)s)")
     parser.add_argument("--duration-s", type=float, default=0.0,
                         help="exit after this long (0: run until Ctrl-C)")
     return parser
@@ -61,6 +69,7 @@ def main(args: Sequence[str] | None = None) -> int:
         pulse_start_s=options.pulse_start_s, pulse_duration_s=options.pulse_duration_s,
         noise_n=options.noise_n, drop_every=options.drop_every, status=options.status,
         stop_after_s=options.stop_after_s, garbage_every=options.garbage_every,
+        http_port=options.http_port, torque_unit=options.torque_unit,
     )
     try:
         sensor = FakeNetFt(config)
@@ -72,11 +81,17 @@ def main(args: Sequence[str] | None = None) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: sensor.request_stop())
     print(f"fake Net F/T on {options.address}:{sensor.port}, {options.rate_hz:g} Hz", flush=True)
+    if sensor.http_port >= 0:
+        print(f"calibration page http://{options.address}:{sensor.http_port}/netftapi2.xml",
+              flush=True)
+    elif sensor.http_error:
+        print(f"qddleg fake-netft: {sensor.http_error}", file=sys.stderr, flush=True)
     try:
         sensor.run(options.duration_s)
     except KeyboardInterrupt:
         pass
     finally:
+        sensor.close_http()
         sensor.socket.close()
     print(f"fake Net F/T: sent {sensor.records_sent} records", flush=True)
     return 0
