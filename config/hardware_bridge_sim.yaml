@@ -46,8 +46,16 @@ hardware_bridge:
     netft_address: 127.0.0.1       # qddleg fake-netft
     netft_port: 49152
     netft_local_address: 127.0.0.1
-    netft_counts_per_force: 1000000.0    # from the sensor's calibration (netftapi2.xml cfgcpf)
-    netft_counts_per_torque: 1000000.0   # (cfgcpt)
+    netft_counts_per_force: 1000000.0    # counts per N: cfgcpf / (N per scfgfu unit)
+    netft_counts_per_torque: 1000000.0   # counts per N m: 1000 x cfgcpt when scfgtu is N-mm
+    netft_calibration: parameters  # parameters | check (refuse a box that differs) | sensor
+    netft_http_port: 80            # the box's calibration page http://<box>/netftapi2.xml
+    netft_http_timeout_s: 1.0
+    netft_calibration_index: -1    # cfgcalsel the box must use (-1: not checked)
+    netft_buffered: false          # realtime RDT (0x0002); true: buffered (0x0003)
+    netft_sequence_window: 1000    # larger rdt_sequence jumps need 3 records to resync
+    netft_start_retry_max_s: 1.0   # start request retried with backoff up to this
+    netft_tare_samples: 1          # software tare: mean of this many records
     netft_rate_hz: 1000.0          # RDT output rate set on the sensor's web page
     netft_stale_timeout_s: 0.05
     netft_hardware_bias: false     # tare with the sensor's 0x0042 request (else software)

@@ -118,10 +118,35 @@ HARDWARE_PARAMETERS: list[ParameterSpec] = [
                   "local address the RDT socket binds (the NIC facing the sensor)",
                   read_only=True),
     ParameterSpec("netft_counts_per_force", 1000000.0,
-                  "counts per N (sensor calibration, netftapi2.xml cfgcpf)", 1.0, 1e12,
-                  read_only=True),
+                  "counts per N (netftapi2.xml cfgcpf is per scfgfu: divide it by the N per "
+                  "unit, e.g. cfgcpf / 4.448 for lbf)", 1.0, 1e12, read_only=True),
     ParameterSpec("netft_counts_per_torque", 1000000.0,
-                  "counts per N m (sensor calibration, netftapi2.xml cfgcpt)", 1.0, 1e12,
+                  "counts per N m (netftapi2.xml cfgcpt is per scfgtu: with N-mm it is "
+                  "1000 x cfgcpt, not cfgcpt)", 1.0, 1e12, read_only=True),
+    ParameterSpec("netft_calibration", "parameters",
+                  "parameters: convert with the counts above; check: read the box's "
+                  "netftapi2.xml and refuse to start when counts, rate or calibration index "
+                  "differ; sensor: take the box's counts (converted to N, N m)",
+                  choices=("parameters", "check", "sensor"), read_only=True),
+    ParameterSpec("netft_http_port", 80, "the box's HTTP port (calibration page)", 1, 65535,
+                  read_only=True),
+    ParameterSpec("netft_http_timeout_s", 1.0, "calibration page read timeout (s)", 0.01,
+                  30.0, read_only=True),
+    ParameterSpec("netft_calibration_index", -1,
+                  "the calibration the box must use (cfgcalsel, 0-based; -1: not checked)",
+                  -1, 15, read_only=True),
+    ParameterSpec("netft_buffered", False,
+                  "buffered RDT (0x0003: comrdtbsiz records per datagram) instead of realtime",
+                  read_only=True),
+    ParameterSpec("netft_sequence_window", 1000,
+                  "rdt_sequence jumps beyond this many records are rejected until 3 "
+                  "consecutive records confirm a restarted sequence", 1, 1000000,
+                  read_only=True),
+    ParameterSpec("netft_start_retry_max_s", 1.0,
+                  "start request retried after netft_stale_timeout_s without records, the "
+                  "delay doubling up to this (s)", 0.001, 60.0, read_only=True),
+    ParameterSpec("netft_tare_samples", 1,
+                  "a software tare averages this many records (1: the newest)", 1, 100000,
                   read_only=True),
     ParameterSpec("netft_rate_hz", 1000.0,
                   "RDT output rate configured on the sensor (Hz; set on its web page); the "

@@ -40,7 +40,8 @@ from qddleg_core.clock import SteadyWallClock
 from qddleg_core.contact import ContactConfig, ContactDetector
 from qddleg_core.devices import can_driver
 from qddleg_core.devices.mit_protocol import load_mit_presets
-from qddleg_core.devices.netft import NetFtClient
+from qddleg_core.devices.netft import NetFtClient, check_calibration, read_calibration
+from qddleg_core.errors import CalibrationMismatchError, CalibrationReadError
 from qddleg_core.kinematics import foot_jacobian, foot_position, inverse_kinematics
 from qddleg_core.leg import LegDescription
 from qddleg_core.records import HealthStatus, LegState, WrenchSample
@@ -265,11 +266,34 @@ def standing_pose(leg: LegDescription) -> tuple[float, float]:
                               leg.shank.length_m)
 
 
+def _netft_calibration(ft: NetFtClient, p: Mapping[str, Any]) -> None:
+    """``netft_calibration``: ``parameters`` (use them), ``check`` (read the box's page and
+    refuse differing counts, rate or calibration index), ``sensor`` (take the box's counts,
+    converted to N and N m; the rate and the index are still checked)."""
+    mode = str(p.get("netft_calibration", "parameters"))
+    if mode == "parameters":
+        return
+    if mode not in ("check", "sensor"):
+        raise ValueError(f"netft_calibration must be parameters, check or sensor, got {mode!r}")
+    index = int(p.get("netft_calibration_index", -1))
+    calibration = read_calibration(ft.sensor_address, int(p.get("netft_http_port", 80)),
+                                   float(p.get("netft_http_timeout_s", 1.0)))
+    if mode == "sensor":
+        ft.use_calibration(calibration)
+    check_calibration(calibration, ft.counts_per_force, ft.counts_per_torque, ft.rate_hz,
+                      index if index >= 0 else None, field_prefix="netft_")
+    ft.calibration = calibration
+
+
 def create_backend(parameters: Mapping[str, Any], leg: LegDescription) -> HardwareBackend:
     """The backend from the bridge's parameter values (see qddleg_ros/backends.py).
 
     Raises:
-        ValueError: on inconsistent parameters (the node reports it and does not start).
+        ValueError: on inconsistent parameters (the node reports it and does not start);
+            :class:`~qddleg_core.errors.CalibrationMismatchError` (a ``ConfigError``) when
+            ``netft_calibration`` is ``check``/``sensor`` and the box's calibration differs.
+        CalibrationReadError: the box's calibration page could not be read (a
+            ``RuntimeError``: the node reports that the backend cannot start).
     """
     p = dict(parameters)
     contact = ContactConfig(  # checked before any device is opened
@@ -365,12 +389,24 @@ def create_backend(parameters: Mapping[str, Any], leg: LegDescription) -> Hardwa
                 rate_hz=float(p.get("netft_rate_hz", 1000.0)),
                 stale_timeout_s=float(p.get("netft_stale_timeout_s", 0.05)),
                 hardware_bias=bool(p.get("netft_hardware_bias", False)),
+                buffered=bool(p.get("netft_buffered", False)),
+                sequence_window=int(p.get("netft_sequence_window", 1000)),
+                start_retry_max_s=float(p.get("netft_start_retry_max_s", 1.0)),
+                tare_samples=int(p.get("netft_tare_samples", 1)),
             )
         except (OSError, ValueError) as error:
             motors.bus.shutdown()
             if simulator is not None:
                 simulator.stop()
             raise ValueError(f"cannot open the Net F/T client: {error}") from error
+        try:
+            _netft_calibration(ft, p)
+        except (CalibrationReadError, CalibrationMismatchError, ValueError):
+            ft.close()
+            motors.bus.shutdown()
+            if simulator is not None:
+                simulator.stop()
+            raise
     return HardwareBackend(
         leg, motors, ft, simulator,
         ft_rotation=rotation_rpy(*rpy),
