@@ -16,6 +16,14 @@ Figures:
   hold the GIL and starve the simulated drives' thread for the 5 ms switch interval);
 * F/T latest-sample latency: at each 1 kHz poll, the age of the newest record the client holds
   (host receive vs. fake-sensor send times), and the sensor-to-client transit time.
+* Net F/T recovery (fake box at 1 kHz, client polled every millisecond, ``trials`` each):
+  time from the fault to the first published record of the stream again -- ``restart``
+  (client stop, 50 ms, start: the box restarts ``rdt_sequence`` at 1), ``reboot`` (both
+  sequences restart while streaming: resynchronised after 3 records), ``stray`` (a 36-byte
+  datagram far ahead in sequence from the box's port: the next genuine record), ``lost
+  start`` (the first start request lost: retried after ``stale_timeout_s``), ``box forgot
+  client`` (the box stops streaming: re-requested with backoff); median and max in ms, and
+  whether any injected value was ever published.
 
 Run: ``.venv/bin/python bench/bench_hardware.py [seconds]``.
 """
@@ -31,7 +39,7 @@ import numpy as np
 from qddleg_core.devices import can_driver as cd
 from qddleg_core.devices import mit_protocol as mit
 from qddleg_core.devices.fake_netft import FakeNetFt, FakeNetFtConfig
-from qddleg_core.devices.netft import NetFtClient
+from qddleg_core.devices.netft import NetFtClient, RdtRecord, pack_record
 
 
 def paced_cycles(duration_s: float, period_s: float, resync: bool = False) -> Iterator[bool]:
@@ -106,7 +114,7 @@ def bench_motors(duration_s: float, threaded: bool, period_s: float = 0.001) -> 
 
 
 def bench_netft(duration_s: float, period_s: float = 0.001) -> dict[str, float]:
-    fake = FakeNetFt(FakeNetFtConfig(port=0, rate_hz=1000.0)).start()
+    fake = FakeNetFt(FakeNetFtConfig(port=0, http_port=-1, rate_hz=1000.0)).start()
     client = NetFtClient(sensor_port=fake.port, rate_hz=1000.0)
     client.start()
     ages: list[float] = []
@@ -138,17 +146,86 @@ def bench_netft(duration_s: float, period_s: float = 0.001) -> dict[str, float]:
     }
 
 
+def _poll_until(client: NetFtClient, condition, timeout_s: float = 3.0) -> float:
+    """Poll every millisecond until ``condition()``; the time it took (s), or NaN."""
+    started = time.monotonic()
+    while time.monotonic() - started < timeout_s:
+        client.poll()
+        if condition():
+            return time.monotonic() - started
+        time.sleep(0.001)
+    return float("nan")
+
+
+def bench_netft_recovery(trials: int = 10) -> dict[str, tuple[float, float]]:
+    """Recovery times (median, max in ms) of the Net F/T client from the fake box's faults."""
+    times: dict[str, list[float]] = {"restart": [], "reboot": [], "stray": [],
+                                     "lost start": [], "box forgot client": []}
+    wrong_values = 0
+    with FakeNetFt(FakeNetFtConfig(port=0, http_port=-1, rate_hz=1000.0)).start() as fake:
+        with NetFtClient(sensor_port=fake.port, rate_hz=1000.0) as client:
+            client.start()
+            _poll_until(client, lambda: client.records > 100)
+            for _ in range(trials):
+                client.stop()
+                time.sleep(0.05)
+                client.poll()
+                client.start()
+                marker = client.latest
+                times["restart"].append(_poll_until(
+                    client, lambda m=marker: client.latest is not m
+                    and client.latest.rdt_sequence < 50))
+                _poll_until(client, lambda: client.latest.rdt_sequence > 100)
+                fake.reboot()
+                times["reboot"].append(_poll_until(
+                    client, lambda: client.latest.rdt_sequence < 50))
+                _poll_until(client, lambda: client.latest.rdt_sequence > 100)
+                client.poll()
+                marker = client.latest
+                stray = RdtRecord(marker.rdt_sequence + 1_000_000, 0, 0,
+                                  (0, 0, -999_000_000, 0, 0, 0))
+                fake.inject(pack_record(stray))
+                times["stray"].append(_poll_until(client, lambda m=marker: client.latest is not m))
+                wrong_values += int(abs(client.latest.force_n[2] + 6.47) > 1e-3)
+                after = marker.rdt_sequence + 20
+                _poll_until(client, lambda a=after: client.latest.rdt_sequence > a)
+                wrong_values += int(abs(client.latest.force_n[2] + 6.47) > 1e-3)
+                client.poll()
+                fake.stop_streaming()
+                marker = client.latest
+                times["box forgot client"].append(_poll_until(
+                    client, lambda m=marker: client.latest is not m
+                    and client.latest.rdt_sequence < 50))
+            resyncs = client.sequence_resyncs
+    for _ in range(trials):
+        config = FakeNetFtConfig(port=0, http_port=-1, rate_hz=1000.0, lose_start_requests=1)
+        with FakeNetFt(config).start() as fake, NetFtClient(sensor_port=fake.port) as client:
+            client.start()
+            times["lost start"].append(_poll_until(client, lambda: client.latest is not None))
+    figures = {key: (float(np.median(v)) * 1e3, float(np.max(v)) * 1e3)
+               for key, v in times.items()}
+    figures["published stray values, sequence resyncs"] = (float(wrong_values), float(resyncs))
+    return figures
+
+
 def main() -> None:
     duration = float(sys.argv[1]) if len(sys.argv) > 1 and sys.argv[1][0].isdigit() else 5.0
     pumped = bench_motors(duration, threaded=False)
     threaded = bench_motors(duration, threaded=True)
     ft = bench_netft(duration)
+    recovery = bench_netft_recovery()
     print(f"{'two MIT drives, virtual bus, 1 kHz':<44}{'pumped':>12}{'threaded':>12}")
     for key, value in pumped.items():
         print(f"  {key:<42}{value:>12.1f}{threaded[key]:>12.1f}")
     print(f"{'Net F/T (fake, loopback UDP), 1 kHz poll':<44}{'value':>12}")
     for key, value in ft.items():
         print(f"  {key:<42}{value:>12.1f}")
+    print(f"{'Net F/T recovery (fake box, 1 kHz), ms':<44}{'median':>12}{'max':>12}")
+    for key, (median, worst) in recovery.items():
+        if key.startswith("published"):
+            print(f"  {key:<42}{median:>12.0f}{worst:>12.0f}  (counts, all trials)")
+        else:
+            print(f"  {key:<42}{median:>12.1f}{worst:>12.1f}")
 
 
 if __name__ == "__main__":
