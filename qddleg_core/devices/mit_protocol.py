@@ -28,10 +28,24 @@ Frames (standard 11-bit ids, 8 data bytes unless said):
   8-byte reply adds ``byte 6`` temperature and ``byte 7`` error code. :func:`unpack_reply`
   accepts both (chosen by the frame length); :func:`pack_reply` writes either.
 
-The temperature byte: the CubeMars manual gives its range as -40..215 degC, i.e. an 8-bit
-value over a span of 255 with offset -40 (``temperature_c = byte - 40``); TMotorCANControl
-reads the byte as degC directly. The offset is a per-model field
-(:attr:`MitRanges.temperature_offset_c`, default -40) so either convention can be configured.
+The temperature byte: the default offset -40 (``temperature_c = byte - 40``,
+:attr:`MitRanges.temperature_offset_c`) rests on one piece of evidence, the temperature range
+-40..215 degC that this project's first reading of the CubeMars AK driver manual noted for the
+8-byte reply (an 8-bit value over a span of 255 with offset -40). It has not been
+re-confirmed: the reply table of the CubeMars "AK Series Actuator Driver Manual V1.0.8"
+(MIT power mode, p. 49) only names byte 6 "Motor temperature", without a scale; other hosts
+read it differently -- TMotorCANControl takes the byte as degC directly (offset 0), an
+AK70-10 host library (``AKMotor_Constants.h``) as a field over -20..127 degC. The offset is
+therefore a per-preset field, and the bench check decides: a drive at room temperature
+(~25 degC) reports a byte near 65 if the offset is -40, near 25 if it is 0.
+
+Presets (``config/mit_motors.yaml``): the ranges are firmware constants that differ between
+firmware releases of one model, so versioned presets are named ``MODEL@FIRMWARE``
+(e.g. ``AK80-9@fw-manual-1.0.8`` V +-50 rad/s, ``AK80-9@fw-alt-25.64`` V +-25.64 rad/s) with a
+``firmware`` field; the file's ``aliases`` keep the old plain names (``AK80-9``, ``AK70-10``)
+as documented aliases. The MIT protocol cannot report the drive's firmware version (no such
+frame): read it with the vendor's tool (the file's header says how, and how to check the
+ranges on the drive).
 
 ``float_to_uint`` is the reference firmware's truncating map ``int((x - min) * (2^b - 1) /
 span)`` after clamping ``x`` to the range, with a 1e-9-step guard so the range's upper end maps
@@ -130,8 +144,10 @@ class MitRanges:
         kp_max: Kp_max (N m/rad).
         kd_min: Kd_min (N m s/rad).
         kd_max: Kd_max (N m s/rad).
-        temperature_offset_c: Added to the reply's temperature byte to give degC.
+        temperature_offset_c: Added to the reply's temperature byte to give degC (see the
+            module docstring for the evidence behind the default -40).
         source: Where the numbers come from.
+        firmware: Which drive firmware uses these ranges (versioned presets), or "".
     """
 
     model: str
@@ -147,6 +163,7 @@ class MitRanges:
     kd_max: float
     temperature_offset_c: float = -40.0
     source: str = ""
+    firmware: str = ""
 
     @property
     def position_span_rad(self) -> float:
@@ -184,12 +201,20 @@ class MitRanges:
             model=model,
             temperature_offset_c=offset,
             source=str(data.get("source", "")),
+            firmware=str(data.get("firmware", "")),
             **values,
         )
 
 
 def load_mit_presets(path: Path | None = None) -> dict[str, MitRanges]:
-    """Every preset of ``config/mit_motors.yaml`` (or ``path``)."""
+    """Every preset of ``config/mit_motors.yaml`` (or ``path``), aliases included.
+
+    An alias (``aliases: {old name: preset}``) maps to the very preset it names (its
+    :attr:`MitRanges.model` is the preset's name).
+
+    Raises:
+        ConfigError: unreadable file, invalid preset, or an alias to no preset / shadowing one.
+    """
     if path is None:
         from qddleg_core.leg import config_path
 
@@ -204,7 +229,18 @@ def load_mit_presets(path: Path | None = None) -> dict[str, MitRanges]:
     models = require_keys(str(path), data, ("mit_motors",))["mit_motors"]
     if not isinstance(models, Mapping) or not models:
         raise ConfigError("mit_motors", "expected a non-empty mapping of presets")
-    return {str(name): MitRanges.from_mapping(str(name), spec) for name, spec in models.items()}
+    presets = {str(name): MitRanges.from_mapping(str(name), spec)
+               for name, spec in models.items()}
+    aliases = data.get("aliases") or {}
+    if not isinstance(aliases, Mapping):
+        raise ConfigError("aliases", "expected a mapping of old name -> preset name")
+    for alias, target in aliases.items():
+        if str(alias) in presets:
+            raise ConfigError(f"aliases.{alias}", "shadows a preset of that name")
+        if str(target) not in presets:
+            raise ConfigError(f"aliases.{alias}", f"names no preset: {target!r}")
+        presets[str(alias)] = presets[str(target)]
+    return presets
 
 
 @dataclass(frozen=True)
