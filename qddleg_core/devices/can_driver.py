@@ -193,6 +193,8 @@ class MotorBus:
         self.send_errors = 0
         self.malformed_frames = 0
         self.unknown_frames = 0
+        self.bus_errors = 0
+        """CAN error frames and receive errors of the bus (not malformed frames)."""
         self.host_pd_cycles = 0
         self.cycles = 0
         self._problem_count = 0
@@ -248,7 +250,7 @@ class MotorBus:
             try:
                 message = self.bus.recv(timeout=timeout)
             except (can.CanError, OSError, ValueError):
-                self.malformed_frames += 1
+                self.bus_errors += 1  # the bus failed to deliver, no frame was malformed
                 break
             if message is None:
                 break
@@ -336,7 +338,10 @@ class MotorBus:
         return True
 
     def _take(self, message: can.Message) -> int:
-        if message.is_error_frame or message.is_remote_frame or message.is_extended_id:
+        if message.is_error_frame:
+            self.bus_errors += 1
+            return 0
+        if message.is_remote_frame or message.is_extended_id:
             self.unknown_frames += 1
             return 0
         data = bytes(message.data)
@@ -426,6 +431,7 @@ class MotorBus:
             ("send_errors", str(self.send_errors)),
             ("malformed_frames", str(self.malformed_frames)),
             ("unknown_frames", str(self.unknown_frames)),
+            ("bus_errors", str(self.bus_errors)),
             ("host_pd_cycles", str(self.host_pd_cycles)),
         ]
         for joint, status in zip(self.joints, self.status):
@@ -448,7 +454,8 @@ class MotorBus:
         if not self.enabled:
             return HealthStatus(name, HealthStatus.WARN, "motors not in motor mode",
                                 tuple(values), "can")
-        problems = self.malformed_frames + self.unknown_frames + self.send_errors
+        problems = (self.malformed_frames + self.unknown_frames + self.send_errors
+                    + self.bus_errors)
         if problems != self._problem_count:
             self._problem_count = problems
             self._last_problem_s = now
@@ -456,7 +463,8 @@ class MotorBus:
             return HealthStatus(name, HealthStatus.WARN,
                                 f"bad frames in the last {self.PROBLEM_HOLD_S:g} s "
                                 f"({self.malformed_frames} malformed, {self.unknown_frames} "
-                                f"unknown, {self.send_errors} send errors in all)",
+                                f"unknown, {self.bus_errors} bus errors, {self.send_errors} "
+                                f"send errors in all)",
                                 tuple(values), "can")
         return HealthStatus(name, HealthStatus.OK, "motors replying", tuple(values), "can")
 
