@@ -8,8 +8,8 @@ stand's controller accepts).
 * Service ``/qddleg/optimise`` (std_srvs/srv/Trigger): solves with the current parameters;
   replies ``success=True`` and a JSON summary in ``message`` (keys ``h_max``, ``h_to``,
   ``v_to``, ``stance_time``, ``solve_time_ms``, ``iterations``, ``status``, ``warm_started``,
-  ``cold_checked`` ...; SI units), or ``success=False`` and the reason (nothing is published
-  then).
+  ``cold_checked``, ``start`` ...; SI units), or ``success=False`` and the reason (nothing is
+  published then).
 * Topic ``/qddleg/jump_plan`` (trajectory_msgs/JointTrajectory, transient-local reliable): the
   latest plan (joints rail/hip/knee; see :mod:`qddleg_msgs_py.conversions`).
 * Topic ``/diagnostics`` at 1 Hz.
@@ -41,6 +41,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from qddleg_core.errors import ConfigError
 from qddleg_core.leg import LegDescription, load_leg_description, resolve_leg_path
+from qddleg_core.optimisation._warm_start import start_name
 from qddleg_core.optimisation.detailed_leg import DetailedLegOptimiser
 from qddleg_core.optimisation.knee_extensor import (
     SERVICE_PARAMETERS,
@@ -272,6 +273,7 @@ class OptimiserNode(Node):
         summary["model"] = self._model_name
         for key in ("warm_started", "cold_checked"):  # how this optimum was found (issue 12)
             summary[key] = bool(plan.extras.get(key, 0.0))
+        summary["start"] = start_name(plan.extras.get("start"))  # which start won (issue 13)
         self._last_summary = summary
         return True, json.dumps(summary)
 

@@ -32,6 +32,22 @@ WARM_START_MAX_ITERATIONS = 40
 """A warm solve needing more iterations than this is checked by a cold solve. Measured at N = 50:
 warm solves between thesis-grid neighbours take 5-17 iterations, cold solves 25-65."""
 
+COLD_START_NAMES: tuple[str, ...] = ("default", "late_push", "shallow_crouch")
+"""Names of the deterministic cold starts, by index (``plan.extras["start"]``; see
+``KneeExtensorOptimiser.cold_guesses``). ``extras["start"] = -1`` is a warm start."""
+
+
+def start_name(index: float | None) -> str:
+    """The name of ``extras["start"]``: a cold start's name, ``"warm"`` (-1) or ``"unknown"``."""
+    if index is None or not math.isfinite(index):
+        return "unknown"
+    if int(index) == -1:
+        return "warm"
+    if 0 <= int(index) < len(COLD_START_NAMES):
+        return COLD_START_NAMES[int(index)]
+    return "unknown"
+
+
 MONOTONE_TOLERANCE_M = 1e-7
 """Slack (m) of the check that a warm result is not below its start when the limits only grew."""
 

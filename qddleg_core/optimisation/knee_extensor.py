@@ -49,6 +49,7 @@ from qddleg_core.errors import ConfigError
 from qddleg_core.kinematics import foot_jacobian, knee_extensor_pose
 from qddleg_core.optimisation._plan import plan_from_solution
 from qddleg_core.optimisation._warm_start import (
+    MONOTONE_TOLERANCE_M,
     WARM_START_LIMIT_RATIO,
     SolveOutcome,
     WarmStart,
@@ -74,6 +75,30 @@ def _single_threaded_blas() -> None:
 
 FORCE_ORDER = 5
 """Order of the GRF Bezier polynomial (section 2.1.2)."""
+
+DENSE_TORQUE_POINTS_PER_INTERVAL = 3
+"""Extra points per node interval where the knee-torque bound is enforced too (through the
+Bezier z and F_z and the knee-extensor geometry); with 3 the worst dense excess at N = 50 drops
+from 0.08 % to below 1e-4 of tau_max (docs/optimiser.md)."""
+
+SOLVERS: tuple[str, ...] = ("fast", "ipopt")
+"""Solver choices, both IPOPT on the same NLP: ``fast`` (the default) warm-starts with the
+adaptive barrier update (:data:`FAST_WARM_OPTIONS`), ``ipopt`` with IPOPT's monotone default
+(the reference the tests compare against). Cold solves are the reference's in both (the adaptive
+update was slower cold and ended at other node-discretisation optima); a failed fast warm solve
+falls back to them (``extras["fallback"]``)."""
+
+FAST_WARM_OPTIONS: dict[str, Any] = {"ipopt.mu_strategy": "adaptive"}
+"""IPOPT options of the fast warm solve on top of the reference warm ones (docs/optimiser.md:
+6 instead of 9 iterations, about 1.6-2.6 x less CPU per warm solve at N = 50)."""
+
+
+def dense_unit_times(node_count: int, per_interval: int) -> np.ndarray:
+    """Unit times strictly between the nodes: ``per_interval`` evenly spaced in each interval."""
+    steps = np.arange(1, per_interval + 1) / (per_interval + 1)
+    starts = np.arange(node_count - 1)[:, None]
+    return ((starts + steps[None, :]) / (node_count - 1)).reshape(-1)
+
 
 PARAMETER_ALIASES: dict[str, str] = {"tau_max": "tau_max_nm", "omega_max": "omega_max_rad_s"}
 """ROS parameter names that differ from the config field names (the node's ``tau_max`` and
@@ -317,10 +342,23 @@ class KneeExtensorOptimiser:
 
     Args:
         config: Validated model, limits and solver settings.
+        solver: ``"fast"`` (default) or ``"ipopt"`` (the reference), see :data:`SOLVERS`.
+        dense_torque_bound: Also enforce the knee-torque bound at
+            :data:`DENSE_TORQUE_POINTS_PER_INTERVAL` points between every two nodes (off by
+            default: it makes solves 3-5 x slower, see ``docs/optimiser.md``).
     """
 
-    def __init__(self, config: KneeExtensorConfig | None = None) -> None:
+    def __init__(
+        self,
+        config: KneeExtensorConfig | None = None,
+        solver: str = "fast",
+        dense_torque_bound: bool = False,
+    ) -> None:
         _single_threaded_blas()
+        if solver not in SOLVERS:
+            raise ConfigError("solver", f"must be one of {SOLVERS}, got {solver!r}")
+        self.solver = solver
+        self.dense_torque_bound = bool(dense_torque_bound)
         self.config = config if config is not None else KneeExtensorConfig()
         c = self.config
         n = c.node_count
@@ -328,6 +366,9 @@ class KneeExtensorOptimiser:
         self._basis_force = bezier.bernstein_basis(FORCE_ORDER, self._s)
         self._basis_velocity = bezier.bernstein_basis(FORCE_ORDER + 1, self._s)
         self._basis_position = bezier.bernstein_basis(FORCE_ORDER + 2, self._s)
+        dense_s = dense_unit_times(n, DENSE_TORQUE_POINTS_PER_INTERVAL)
+        self._dense_basis_force = bezier.bernstein_basis(FORCE_ORDER, dense_s)
+        self._dense_basis_position = bezier.bernstein_basis(FORCE_ORDER + 2, dense_s)
         self._previous: WarmStart | None = None
         self.build_time_s = 0.0
         start = time.perf_counter()
@@ -397,6 +438,13 @@ class KneeExtensorOptimiser:
         tau_hip = -(length * c1 + length * c12) * fz
         tau_knee = -(length * c12) * fz
         tau_max, omega_max = p[0], p[1]
+        # Between the nodes: tau_knee = -l sin(q_knee / 2) F_z with cos(q_knee / 2) = z / 2l
+        # (foot below the hip), squared so it is smooth: (l F_z / tau_max)^2 (1 - (z/2l)^2) <= 1.
+        z_dense = ca.DM(self._dense_basis_position) @ position_c
+        fz_dense = ca.DM(self._dense_basis_force) @ force_c
+        tau_knee_dense_sq = (length * fz_dense / tau_max) ** 2 * (
+            1.0 - (z_dense / (2.0 * length)) ** 2
+        )
 
         inner = slice(1, n - 1)  # F(0) = M g and F(T) = 0 hold by construction
         groups = [
@@ -413,6 +461,8 @@ class KneeExtensorOptimiser:
             # at take-off scores its falling speed as height (docs/optimiser.md, "Warm starts").
             ("take_off_speed", zd[n - 1 :], 0.0, ca.inf),
         ]
+        if self.dense_torque_bound:
+            groups.append(("tau_knee_dense", tau_knee_dense_sq, -ca.inf, 1.0))
         g_parts, lbg, ubg = [], [], []
         self._g_index: dict[str, slice] = {}
         offset = 0
@@ -447,8 +497,15 @@ class KneeExtensorOptimiser:
             "ipopt.max_iter": c.max_iterations,
             "ipopt.nlp_scaling_method": "gradient-based",
         }
-        self._solver_cold = ca.nlpsol("knee_extensor_cold", "ipopt", problem, dict(common))
-        warm = dict(common)
+        self._problem, self._common_options = problem, common
+        self._solver_cold, self._solver_warm = self._make_solvers(self.solver)
+        self._trajectory = ca.Function("trajectory", [x], [z, zd, fz, tau_hip, tau_knee, h_max])
+        self._h_max = ca.Function("h_max", [x], [h_max])
+
+    def _make_solvers(self, solver: str) -> tuple[Any, Any]:
+        """The cold and warm IPOPT instances of ``solver`` on the built NLP."""
+        cold = dict(self._common_options)
+        warm = dict(cold)
         warm.update(
             {
                 "ipopt.warm_start_init_point": "yes",
@@ -460,9 +517,12 @@ class KneeExtensorOptimiser:
                 "ipopt.mu_init": 1e-6,
             }
         )
-        self._solver_warm = ca.nlpsol("knee_extensor_warm", "ipopt", problem, warm)
-        self._trajectory = ca.Function("trajectory", [x], [z, zd, fz, tau_hip, tau_knee, h_max])
-        self._h_max = ca.Function("h_max", [x], [h_max])
+        if solver == "fast":
+            warm.update(FAST_WARM_OPTIONS)
+        return (
+            ca.nlpsol(f"knee_extensor_{solver}_cold", "ipopt", self._problem, cold),
+            ca.nlpsol(f"knee_extensor_{solver}_warm", "ipopt", self._problem, warm),
+        )
 
     # --- initial guesses -------------------------------------------------------------------
 
@@ -472,11 +532,31 @@ class KneeExtensorOptimiser:
         (Measured: IPOPT reaches the same optimum from pushes of 3-8 M g and 50-90 % of the
         stroke; a gentle guess of 1.5 M g over 0.15 s converges to a slow creep instead.)
         """
+        return self._push_guess(0.0, (4.0, 4.0, 3.0, 2.0), 0.7)
+
+    def cold_guesses(self) -> tuple[np.ndarray, ...]:
+        """The deterministic cold starts, in the order of ``COLD_START_NAMES``.
+
+        ``default`` is :meth:`initial_guess`; ``late_push`` a push rising to 6 M g late in the
+        stroke, reaching 90 % of it; ``shallow_crouch`` starts a quarter of the stroke higher,
+        with an early 6 M g push reaching 50 % of the stroke.
+        """
+        return (
+            self.initial_guess(),
+            self._push_guess(0.0, (3.0, 5.0, 6.0, 4.0), 0.9),
+            self._push_guess(0.25, (6.0, 5.0, 3.0, 1.0), 0.5),
+        )
+
+    def _push_guess(
+        self, crouch_fraction: float, alpha_weights: tuple[float, ...], stroke_fraction: float
+    ) -> np.ndarray:
+        """Start ``crouch_fraction`` of the stroke above the deepest crouch, push with GRF
+        coefficients ``alpha_weights`` x M g, timed to cover ``stroke_fraction`` of the rest."""
         c = self.config
-        z0 = c.min_height_m
-        alpha = np.array([4.0, 4.0, 3.0, 2.0]) * c.weight_n
+        z0 = c.min_height_m + crouch_fraction * (c.max_height_m - c.min_height_m)
+        alpha = np.array(alpha_weights) * c.weight_n
         _, _, unit = self.trajectory_coefficients(0.0, alpha, 1.0)
-        target = z0 + 0.7 * (c.max_height_m - z0)
+        target = z0 + stroke_fraction * (c.max_height_m - z0)
         stance = float(np.sqrt((target - z0) / float(unit[-1])))
         stance = float(np.clip(stance, c.stance_time_min_s, c.stance_time_max_s))
         return self._complete_guess(z0, alpha, stance)
@@ -554,7 +634,10 @@ class KneeExtensorOptimiser:
         Returns:
             A frozen JumpPlan; ``success=False`` with IPOPT's status if the solver failed
             (its scalars are NaN then). ``extras["warm_started"]`` is 1 if the returned optimum
-            came from a warm start, ``extras["cold_checked"]`` 1 if a cold solve checked it.
+            came from a warm start, ``extras["cold_checked"]`` 1 if a cold solve checked it,
+            ``extras["start"]`` the index into ``COLD_START_NAMES`` of the cold start that won
+            (-1: the warm start), ``extras["fallback"]`` 1 if the fast warm solve failed and the
+            reference IPOPT (cold) was run.
 
         Raises:
             ConfigError: invalid limits (not finite/positive, or unable to lift the weight).
@@ -569,19 +652,21 @@ class KneeExtensorOptimiser:
         params = np.array([tau, omega])
         start = time.perf_counter()
         warm = self._warm_start_for((tau, omega), warm_start)
-        cold_checked = False
+        cold_checked, fallback, start_index = False, False, -1
         if warm is None:
-            outcome = self._run(self._solver_cold, self.initial_guess(), params, {})
-            iterations = outcome.iterations
+            outcome, iterations, start_index = self._solve_cold(params)
         else:
             outcome = self._run(self._solver_warm, warm.x, params, warm.multipliers())
             iterations = outcome.iterations
+            # A failed fast warm solve falls back to the reference IPOPT: the cold check below
+            # runs it (cold solves are the reference's).
+            fallback = self.solver == "fast" and not outcome.success
             if outcome.needs_cold_check(warm, limits_grew(warm.limits, (tau, omega))):
-                cold = self._run(self._solver_cold, self.initial_guess(), params, {})
-                iterations += cold.iterations
+                cold, cold_iterations, cold_index = self._solve_cold(params)
+                iterations += cold_iterations
                 cold_checked = True
                 if cold.at_least_as_good_as(outcome):
-                    outcome = cold
+                    outcome, start_index = cold, cold_index
         elapsed = time.perf_counter() - start
         if outcome.success:  # a failure keeps the previous success, and is never a start
             self._previous = WarmStart(
@@ -598,8 +683,27 @@ class KneeExtensorOptimiser:
             {
                 "warm_started": float(outcome.warm and outcome.success),
                 "cold_checked": float(cold_checked),
+                "start": float(start_index),
+                "fallback": float(fallback),
             },
         )
+
+    def _solve_cold(self, params: np.ndarray) -> tuple[SolveOutcome, int, int]:
+        """Cold solves from every :meth:`cold_guesses` start; the best result wins (a later start
+        only if higher by more than ``MONOTONE_TOLERANCE_M``, so that solver noise does not pick
+        the start). Returns it, the iterations of all runs and its start index."""
+        best: SolveOutcome | None = None
+        best_index, iterations = 0, 0
+        for index, guess in enumerate(self.cold_guesses()):
+            outcome = self._run(self._solver_cold, guess, params, {})
+            iterations += outcome.iterations
+            if best is None or (
+                outcome.success
+                and (not best.success or outcome.h_max_m > best.h_max_m + MONOTONE_TOLERANCE_M)
+            ):
+                best, best_index = outcome, index
+        assert best is not None
+        return best, iterations, best_index
 
     def _warm_start_for(
         self, limits: tuple[float, float], warm_start: JumpPlan | None

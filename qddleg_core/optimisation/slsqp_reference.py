@@ -18,7 +18,13 @@ from scipy.optimize import minimize
 from qddleg_core import GRAVITY_M_S2, bezier
 from qddleg_core.kinematics import foot_jacobian, knee_extensor_pose
 from qddleg_core.optimisation._plan import plan_from_solution
-from qddleg_core.optimisation.knee_extensor import FORCE_ORDER, KneeExtensorConfig, validate_limits
+from qddleg_core.optimisation.knee_extensor import (
+    DENSE_TORQUE_POINTS_PER_INTERVAL,
+    FORCE_ORDER,
+    KneeExtensorConfig,
+    dense_unit_times,
+    validate_limits,
+)
 from qddleg_core.plan import JumpPlan
 
 
@@ -27,10 +33,15 @@ class SlsqpKneeExtensor:
 
     Args:
         config: The same validated config the CasADi optimiser takes.
+        dense_torque_bound: Enforce the knee-torque bound between the nodes too, as
+            ``KneeExtensorOptimiser(dense_torque_bound=True)``.
     """
 
-    def __init__(self, config: KneeExtensorConfig | None = None) -> None:
+    def __init__(
+        self, config: KneeExtensorConfig | None = None, dense_torque_bound: bool = False
+    ) -> None:
         self.config = config if config is not None else KneeExtensorConfig()
+        self.dense_torque_bound = bool(dense_torque_bound)
         c = self.config
         n = c.node_count
         self.n = n
@@ -42,6 +53,10 @@ class SlsqpKneeExtensor:
         i6 = bezier.integration_matrix(FORCE_ORDER, 1.0)
         i7 = bezier.integration_matrix(FORCE_ORDER + 1, 1.0)
         self._b5 = b5
+        # The knee-torque bound between the nodes, as the CasADi NLP's ``tau_knee_dense``.
+        dense = dense_unit_times(n, DENSE_TORQUE_POINTS_PER_INTERVAL)
+        self._dense_b5 = bezier.bernstein_basis(FORCE_ORDER, dense)
+        self._dense_pos_map = bezier.bernstein_basis(FORCE_ORDER + 2, dense) @ i7 @ i6
         self._vel_map = b6 @ i6  # zd = T * vel_map @ acc
         self._pos_map = b7 @ i7 @ i6  # z = z0 + T^2 * pos_map @ acc
         select = np.zeros((FORCE_ORDER + 1, 4))
@@ -149,9 +164,33 @@ class SlsqpKneeExtensor:
         scaled = np.concatenate(
             [tau_hip / tau_max, tau_knee / tau_max, qd[:, 0] / omega_max, qd[:, 1] / omega_max]
         )
-        return np.concatenate(
-            [1.0 - scaled, 1.0 + scaled, fz[1:-1] / self.config.weight_n, zd[-1:]]
-        )
+        parts = [1.0 - scaled, 1.0 + scaled, fz[1:-1] / self.config.weight_n, zd[-1:]]
+        if self.dense_torque_bound:
+            parts.append(1.0 - self._dense_torque(x, tau_max)[0])
+        return np.concatenate(parts)
+
+    def _dense_torque(self, x: np.ndarray, tau_max: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(l F / tau_max)^2 (1 - (z / 2 l)^2)`` between the nodes and its Jacobian in
+        ``(z0, alpha, T)`` (the squared knee torque over tau_max^2, foot below the hip)."""
+        c = self.config
+        length, mass = c.link_length_m, c.body_mass_kg
+        z0, alpha, stance = x[0], x[1:5], x[5]
+        force_c = self._force0 + self._select @ alpha
+        acc = force_c / mass - GRAVITY_M_S2
+        z = z0 + stance**2 * (self._dense_pos_map @ acc)
+        fz = self._dense_b5 @ force_c
+        dz = np.zeros((len(z), 6))
+        dz[:, 0] = 1.0
+        dz[:, 1:5] = stance**2 * (self._dense_pos_map @ self._select) / mass
+        dz[:, 5] = 2.0 * stance * (self._dense_pos_map @ acc)
+        df = np.zeros((len(z), 6))
+        df[:, 1:5] = self._dense_b5 @ self._select
+        lever = 1.0 - (z / (2.0 * length)) ** 2
+        force_sq = (length * fz / tau_max) ** 2
+        jac = (2.0 * length**2 * fz / tau_max**2 * lever)[:, None] * df - (
+            force_sq * z / (2.0 * length**2)
+        )[:, None] * dz
+        return force_sq * lever, jac
 
     def inequality_jacobian(self, x: np.ndarray, tau_max: float, omega_max: float) -> np.ndarray:
         """Jacobian of :meth:`inequality`."""
@@ -179,7 +218,13 @@ class SlsqpKneeExtensor:
         force_jac[:, :6] = force_rows
         take_off_jac = np.zeros((1, 6 + 4 * n))
         take_off_jac[0, :6] = dzd[-1]
-        return np.vstack([-scaled, scaled, force_jac, take_off_jac])
+        blocks = [-scaled, scaled, force_jac, take_off_jac]
+        if self.dense_torque_bound:
+            dense = self._dense_torque(x, tau_max)[1]
+            dense_jac = np.zeros((dense.shape[0], 6 + 4 * n))
+            dense_jac[:, :6] = -dense
+            blocks.append(dense_jac)
+        return np.vstack(blocks)
 
     def objective(self, x: np.ndarray) -> float:
         """-h_max (eq. 2.6)."""
