@@ -2,6 +2,12 @@
 
 Side by side, on the same NLP (N = 50 unless --nodes):
 
+* ``solvers`` (issue 13): the reference IPOPT (``solver="ipopt"``, today's built-once warm
+  solve) and the fast solver (``solver="fast"``), warm along the serpentine grid and cold at
+  every point (three deterministic starts each), interleaved point by point and repeated
+  (``--repeats``) so both see the same machine load; CPU and wall medians / p95; the largest
+  |h_max(fast) - h_max(ipopt)|; the detailed leg warm (IPOPT) along a row of the grid; the
+  10 x 10 sweep (``run_sweep``, 2 processes) wall time;
 * ``built-once warm``: one KneeExtensorOptimiser, each solve warm-started from the previous
   (grid visited in serpentine order, so neighbours follow each other; the row-major order,
   which jumps from omega 37 back to 23 at every new torque, is reported too);
@@ -111,6 +117,92 @@ def bench_slsqp(config: KneeExtensorConfig, quick: bool) -> tuple[list[float], d
     return times, {"heights": heights, "failures": failures, "cpu": cpu}
 
 
+def _percentiles_ms(values_s: list[float]) -> str:
+    ms = np.array(values_s) * 1e3
+    return f"median {np.median(ms):7.2f}  p95 {np.percentile(ms, 95):7.2f}"
+
+
+def bench_solvers(config: KneeExtensorConfig, repeats: int) -> None:
+    """The reference and the fast solver side by side (interleaved), plus the detailed leg and
+    the sweep; prints the table."""
+    solvers = {name: KneeExtensorOptimiser(config, solver=name) for name in ("ipopt", "fast")}
+    wall: dict[str, list[float]] = {f"{n} {m}": [] for n in solvers for m in ("warm", "cold")}
+    cpu: dict[str, list[float]] = {key: [] for key in wall}
+    iterations: dict[str, list[int]] = {key: [] for key in wall}
+    heights: dict[str, dict[tuple[float, float], float]] = {key: {} for key in wall}
+    fallbacks = 0
+    for _ in range(repeats):
+        for optimiser in solvers.values():
+            optimiser.reset()
+            optimiser.solve(*grid(True)[0])
+        for point in grid(True):
+            for mode in ("warm", "cold"):
+                for name, optimiser in solvers.items():
+                    key = f"{name} {mode}"
+                    if mode == "cold":
+                        previous = optimiser._previous
+                        optimiser.reset()
+                    start_cpu = time.process_time()
+                    plan = optimiser.solve(*point)
+                    cpu[key].append(time.process_time() - start_cpu)
+                    if mode == "cold":
+                        optimiser._previous = previous  # keep the warm chain going
+                    wall[key].append(plan.solve_time_s)
+                    iterations[key].append(plan.iterations)
+                    heights[key][point] = plan.h_max_m
+                    fallbacks += int(plan.extras.get("fallback", 0.0))
+    print(
+        f"\nsolvers side by side, {repeats} x 100 solves each, interleaved; load average "
+        f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
+    )
+    print(f"  {'solve':<28}{'wall (ms)':<30}{'CPU (ms)':<30}iterations")
+    for key in wall:
+        print(
+            f"  {key:<28}{_percentiles_ms(wall[key]):<30}{_percentiles_ms(cpu[key]):<30}"
+            f"{np.median(iterations[key]):.0f}"
+        )
+    for mode in ("warm", "cold"):
+        fast, reference = heights[f"fast {mode}"], heights[f"ipopt {mode}"]
+        diff = max(abs(fast[p] - reference[p]) for p in grid(True))
+        print(f"  max |h_max(fast) - h_max(ipopt)| {mode}: {diff:.2e} m")
+    print(f"  fast-solver fallbacks to IPOPT: {fallbacks}")
+
+    from qddleg_core.leg import load_leg_description
+    from qddleg_core.optimisation.detailed_leg import DetailedLegOptimiser
+
+    leg = DetailedLegOptimiser(load_leg_description(), config)
+    leg.solve(tau_max_nm=float(TAUS[-1]), omega_max_rad_s=float(OMEGAS[-1]))
+    leg_wall, leg_cpu = [], []
+    for _ in range(repeats):
+        for omega in list(OMEGAS[::-1]) + list(OMEGAS):
+            start_cpu = time.process_time()
+            plan = leg.solve(tau_max_nm=float(TAUS[-1]), omega_max_rad_s=float(omega))
+            leg_cpu.append(time.process_time() - start_cpu)
+            leg_wall.append(plan.solve_time_s)
+    print(
+        f"  {'detailed leg warm (ipopt)':<28}{_percentiles_ms(leg_wall):<30}"
+        f"{_percentiles_ms(leg_cpu):<30}(fast: not implemented)"
+    )
+
+    from qddleg_core.studies import sweep
+
+    walls = []
+    for _ in range(repeats):
+        sweep._SOLVERS.clear()  # every run pays its own solver build
+        started = time.perf_counter()
+        result = sweep.run_sweep(
+            sweep.SweepGrid.from_ranges(6.2, 9.7, 10, 23.0, 37.0, 10),
+            factory=sweep.KneeExtensorFactory(),
+            workers=2,
+        )
+        walls.append(time.perf_counter() - started)
+    print(
+        f"  sweep 10 x 10, 2 processes, build included: wall median {np.median(walls):.2f} s "
+        f"(min {min(walls):.2f}, max {max(walls):.2f}), converged {result.success_count}/100, "
+        f"load average {os.getloadavg()[0]:.2f}"
+    )
+
+
 def bench_service(config_file: Path, calls: int) -> dict[str, list[float]] | str:
     """Round trips against a node started as a separate process."""
     env = dict(os.environ)
@@ -187,6 +279,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="3 x 3 grid for SLSQP")
     parser.add_argument("--no-ros", action="store_true", help="skip the service round trip")
     parser.add_argument("--calls", type=int, default=50, help="constant-limit Trigger calls")
+    parser.add_argument("--repeats", type=int, default=3, help="repeats of the solver table")
+    parser.add_argument(
+        "--solvers-only", action="store_true", help="only the solver table (issue 13)"
+    )
     args = parser.parse_args([] if argv is None else argv)
     config_file = REPO / "config" / "optimiser.yaml"
     config = KneeExtensorConfig.load(config_file).replace(node_count=args.nodes)
@@ -194,6 +290,10 @@ def main(argv: list[str] | None = None) -> int:
         f"knee-extensor NLP, N = {config.node_count}, {6 + 4 * config.node_count} variables, "
         f"grid tau {TAUS[0]}..{TAUS[-1]} N m x omega {OMEGAS[0]}..{OMEGAS[-1]} rad/s"
     )
+
+    bench_solvers(config, args.repeats)
+    if args.solvers_only:
+        return 0
 
     warm, warm_info = bench_warm(config, serpentine=True)
     warm_rowmajor, rowmajor_info = bench_warm(config, serpentine=False)

@@ -428,3 +428,113 @@ def test_low_torque_cold_solves_rise_with_the_torque(config: KneeExtensorConfig)
     assert all(p.v_to_m_s >= -1e-9 for p in plans), [p.v_to_m_s for p in plans]
     heights = np.array([p.h_max_m for p in plans])
     assert np.all(np.diff(heights) >= -1e-7), dict(zip(taus, heights.round(6)))
+
+
+# --- issue 13: the fast solver, cold restarts, the torque bound between nodes ----------------
+
+THESIS_GRID = [
+    (float(tau), float(omega))
+    for tau in np.linspace(6.2, 9.7, 10)
+    for omega in np.linspace(23.0, 37.0, 10)
+]
+
+
+def _serpentine(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    rows = [points[i : i + 10] for i in range(0, len(points), 10)]
+    return [p for i, row in enumerate(rows) for p in (row[::-1] if i % 2 else row)]
+
+
+def test_fast_solver_equals_ipopt_over_the_thesis_grid(config: KneeExtensorConfig) -> None:
+    """The fast solver's warm chain and cold solves give the reference IPOPT's optimum (1e-6 m)
+    at every thesis-grid point."""
+    fast = KneeExtensorOptimiser(config, solver="fast")
+    reference = KneeExtensorOptimiser(config, solver="ipopt")
+    cold_reference = {}
+    for tau, omega in THESIS_GRID[::11]:  # the cold solves: the diagonal (cold is shared code)
+        reference.reset()
+        fast.reset()
+        cold_reference[tau, omega] = reference.solve(tau, omega)
+        cold_fast = fast.solve(tau, omega)
+        assert cold_fast.h_max_m == pytest.approx(cold_reference[tau, omega].h_max_m, abs=1e-6)
+    fast.reset()
+    reference.reset()
+    worst = 0.0
+    for tau, omega in _serpentine(THESIS_GRID):
+        got, expected = fast.solve(tau, omega), reference.solve(tau, omega)
+        assert got.success and expected.success, (tau, omega, got.status)
+        assert got.extras["fallback"] == 0.0
+        worst = max(worst, abs(got.h_max_m - expected.h_max_m))
+    print(f"\nfast vs ipopt, warm over the thesis grid: max |dh_max| {worst:.2e} m")
+    assert worst <= 1e-6
+    with pytest.raises(ConfigError, match="solver"):
+        KneeExtensorOptimiser(config, solver="snopt")
+
+
+def test_cold_solve_is_the_best_of_its_restarts(config: KneeExtensorConfig) -> None:
+    """A cold solve returns at least what each deterministic start gives on its own, and says
+    which start won."""
+    from qddleg_core.optimisation._warm_start import COLD_START_NAMES, start_name
+
+    optimiser = KneeExtensorOptimiser(config)
+    guesses = optimiser.cold_guesses()
+    assert len(guesses) == len(COLD_START_NAMES) >= 3
+    for tau, omega in ((9.7, 37.0), (6.2, 23.0), (0.5, 37.0)):
+        optimiser.reset()
+        plan = optimiser.solve(tau, omega)
+        assert plan.success and plan.extras["warm_started"] == 0.0
+        singles = []
+        for guess in guesses:
+            outcome = optimiser._run(optimiser._solver_cold, guess, np.array([tau, omega]), {})
+            singles.append(outcome.h_max_m if outcome.success else -math.inf)
+        assert plan.h_max_m >= max(singles) - 1e-7, (tau, omega, singles)
+        assert singles[int(plan.extras["start"])] == pytest.approx(plan.h_max_m, abs=1e-12)
+        assert start_name(plan.extras["start"]) in COLD_START_NAMES
+    warm = optimiser.solve(0.52, 37.0)
+    assert warm.extras["warm_started"] == 1.0 and start_name(warm.extras["start"]) == "warm"
+
+
+def test_dense_torque_bound_holds_between_nodes_on_the_thesis_grid(
+    config: KneeExtensorConfig,
+) -> None:
+    """With ``dense_torque_bound`` the knee torque stays within 1e-4 of tau_max between the
+    nodes at every thesis-grid point (node-only: up to 0.08-0.12 %), and the fast solver and
+    the reference IPOPT agree on that formulation to 5e-5 m (measured 2.1e-5 m: with 3 bound
+    points per interval the warm chains can follow different near-equal local optima, see
+    docs/optimiser.md; node-only they agree to 2.4e-8 m)."""
+    fast = KneeExtensorOptimiser(config, dense_torque_bound=True)
+    reference = KneeExtensorOptimiser(config, solver="ipopt", dense_torque_bound=True)
+    worst_dense, worst_diff = 0.0, 0.0
+    for tau, omega in _serpentine(THESIS_GRID):
+        plan = fast.solve(tau, omega)
+        assert plan.success, (tau, omega, plan.status)
+        excess = fast.bound_violations(plan, dense=True)["knee_torque"] / tau
+        worst_dense = max(worst_dense, excess)
+        worst_diff = max(worst_diff, abs(plan.h_max_m - reference.solve(tau, omega).h_max_m))
+    print(
+        f"\ndense knee-torque excess over the grid: {worst_dense:.2e} of tau_max; "
+        f"fast vs ipopt {worst_diff:.2e} m"
+    )
+    assert worst_dense <= 1e-4
+    assert worst_diff <= 5e-5
+
+
+def test_restarts_catch_a_default_start_that_ends_in_a_worse_optimum(
+    config: KneeExtensorConfig,
+) -> None:
+    """Constructed case: a default start that just holds the weight for 1 s (1 M g) converges to
+    the long-push local optimum (0.8349 m at 9.7 N m / 37 rad/s, docs/optimiser.md); the other
+    starts still find the jump (0.8669 m). (With the real default no thesis-grid or probed point
+    was found where another start wins.)"""
+
+    class GentleDefault(KneeExtensorOptimiser):
+        def initial_guess(self) -> np.ndarray:
+            weight = self.config.weight_n
+            return self._complete_guess(self.config.min_height_m, np.full(4, weight), 1.0)
+
+    optimiser = GentleDefault(config)
+    params = np.array([9.7, 37.0])
+    alone = optimiser._run(optimiser._solver_cold, optimiser.initial_guess(), params, {})
+    plan = optimiser.solve(9.7, 37.0)
+    assert plan.success and plan.extras["start"] != 0.0
+    assert alone.success and alone.h_max_m < 0.84
+    assert plan.h_max_m == pytest.approx(KneeExtensorOptimiser(config).solve().h_max_m, abs=1e-6)
