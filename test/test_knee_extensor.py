@@ -501,7 +501,7 @@ def test_dense_torque_bound_holds_between_nodes_on_the_thesis_grid(
     the reference IPOPT agree on that formulation to 5e-5 m (measured 2.1e-5 m: with 3 bound
     points per interval the warm chains can follow different near-equal local optima, see
     docs/optimiser.md; node-only they agree to 2.4e-8 m)."""
-    fast = KneeExtensorOptimiser(config, dense_torque_bound=True)
+    fast = KneeExtensorOptimiser(config, solver="fast", dense_torque_bound=True)
     reference = KneeExtensorOptimiser(config, solver="ipopt", dense_torque_bound=True)
     worst_dense, worst_diff = 0.0, 0.0
     for tau, omega in _serpentine(THESIS_GRID):

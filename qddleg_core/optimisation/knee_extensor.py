@@ -81,16 +81,17 @@ DENSE_TORQUE_POINTS_PER_INTERVAL = 3
 Bezier z and F_z and the knee-extensor geometry); with 3 the worst dense excess at N = 50 drops
 from 0.08 % to below 1e-4 of tau_max (docs/optimiser.md)."""
 
-SOLVERS: tuple[str, ...] = ("fast", "ipopt")
-"""Solver choices, both IPOPT on the same NLP: ``fast`` (the default) warm-starts with the
-adaptive barrier update (:data:`FAST_WARM_OPTIONS`), ``ipopt`` with IPOPT's monotone default
-(the reference the tests compare against). Cold solves are the reference's in both (the adaptive
+SOLVERS: tuple[str, ...] = ("ipopt", "fast")
+"""Solver choices, both IPOPT on the same NLP: ``ipopt`` (the default and the reference the
+tests compare against) warm-starts with IPOPT's monotone barrier update, ``fast`` with the
+adaptive one (:data:`FAST_WARM_OPTIONS`). Cold solves are the reference's in both (the adaptive
 update was slower cold and ended at other node-discretisation optima); a failed fast warm solve
-falls back to them (``extras["fallback"]``)."""
+falls back to them (``extras["fallback"]``). ``fast`` is not the default: interleaved over the
+thesis grid it needs 6 instead of 9 iterations but the same CPU (9.2 vs 9.6 ms median,
+docs/optimiser.md)."""
 
 FAST_WARM_OPTIONS: dict[str, Any] = {"ipopt.mu_strategy": "adaptive"}
-"""IPOPT options of the fast warm solve on top of the reference warm ones (docs/optimiser.md:
-6 instead of 9 iterations, about 1.6-2.6 x less CPU per warm solve at N = 50)."""
+"""IPOPT options of the ``fast`` warm solve on top of the reference warm ones."""
 
 
 def dense_unit_times(node_count: int, per_interval: int) -> np.ndarray:
@@ -342,7 +343,7 @@ class KneeExtensorOptimiser:
 
     Args:
         config: Validated model, limits and solver settings.
-        solver: ``"fast"`` (default) or ``"ipopt"`` (the reference), see :data:`SOLVERS`.
+        solver: ``"ipopt"`` (default, the reference) or ``"fast"``, see :data:`SOLVERS`.
         dense_torque_bound: Also enforce the knee-torque bound at
             :data:`DENSE_TORQUE_POINTS_PER_INTERVAL` points between every two nodes (off by
             default: it makes solves 3-5 x slower, see ``docs/optimiser.md``).
@@ -351,7 +352,7 @@ class KneeExtensorOptimiser:
     def __init__(
         self,
         config: KneeExtensorConfig | None = None,
-        solver: str = "fast",
+        solver: str = "ipopt",
         dense_torque_bound: bool = False,
     ) -> None:
         _single_threaded_blas()
