@@ -87,8 +87,8 @@ tests compare against) warm-starts with IPOPT's monotone barrier update, ``fast`
 adaptive one (:data:`FAST_WARM_OPTIONS`). Cold solves are the reference's in both (the adaptive
 update was slower cold and ended at other node-discretisation optima); a failed fast warm solve
 falls back to them (``extras["fallback"]``). ``fast`` is not the default: interleaved over the
-thesis grid it needs 6 instead of 9 iterations but the same CPU (9.2 vs 9.6 ms median,
-docs/optimiser.md)."""
+thesis grid it needs 6 instead of 9 iterations but only 4-18 % less CPU (9.2 vs 9.6 and 7.9
+vs 9.6 ms median in two runs, docs/optimiser.md)."""
 
 FAST_WARM_OPTIONS: dict[str, Any] = {"ipopt.mu_strategy": "adaptive"}
 """IPOPT options of the ``fast`` warm solve on top of the reference warm ones."""
