@@ -8,7 +8,7 @@ stand's controller accepts).
 * Service ``/qddleg/optimise`` (std_srvs/srv/Trigger): solves with the current parameters;
   replies ``success=True`` and a JSON summary in ``message`` (keys ``h_max``, ``h_to``,
   ``v_to``, ``stance_time``, ``solve_time_ms``, ``iterations``, ``status``, ``warm_started``,
-  ``cold_checked``, ``target_apex_m``, ``joule_heat_proxy_nm2s`` ...; SI units), or
+  ``cold_checked``, ``start``, ``target_apex_m``, ``joule_heat_proxy_nm2s`` ...; SI units), or
   ``success=False`` and the reason (nothing is published then).
 * ``target_apex_m`` (m): 0 maximises the apex; a target > 0 plans a jump to that apex with the
   least Joule heat (``solve(target_apex_m=...)``, docs/optimiser.md "Jump to a height"). An
@@ -53,6 +53,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from qddleg_core.errors import ConfigError
 from qddleg_core.leg import LegDescription, load_leg_description, resolve_leg_path
+from qddleg_core.optimisation._warm_start import start_name
 from qddleg_core.optimisation.detailed_leg import (
     _HUGE,  # ActuatorLimits' documented stand-in for an inactive voltage line
     ActuatorLimits,
@@ -361,6 +362,7 @@ class OptimiserNode(Node):
         summary["joule_heat_proxy_nm2s"] = plan.extras.get("joule_heat_proxy_nm2s")
         if "highest_feasible_apex_m" in plan.extras:
             summary["highest_feasible_apex_m"] = plan.extras["highest_feasible_apex_m"]
+        summary["start"] = start_name(plan.extras.get("start"))  # which start won (issue 13)
         self._last_summary = summary
         return True, json.dumps(summary)
 
