@@ -173,16 +173,29 @@ HARDWARE_PARAMETERS: list[ParameterSpec] = [
                   read_only=True),
 ]
 
+# --- hil (hardware-in-the-loop: the hardware backend with the pybullet stand behind its
+# simulated drives and Net F/T; qddleg_core/simulation/hil.py) ----------------------------
+HIL_PARAMETERS: list[ParameterSpec] = HARDWARE_PARAMETERS + PYBULLET_PARAMETERS + [
+    ParameterSpec("rail_encoder", True,
+                  "hil: a simulated rail encoder reports the carriage height (else the "
+                  "hardware backend's kinematic estimate, not valid in flight)", read_only=True),
+    ParameterSpec("rail_encoder_resolution_m", 1e-5,
+                  "hil: resolution of the simulated rail encoder (m; 0 = exact)", 0.0, 0.01,
+                  read_only=True),
+]
+
 BACKEND_PARAMETERS: dict[str, list[ParameterSpec]] = {
     "pybullet": PYBULLET_PARAMETERS,
     "fake": FAKE_PARAMETERS,
     "hardware": HARDWARE_PARAMETERS,
+    "hil": HIL_PARAMETERS,
 }
 
 BACKEND_FACTORIES: dict[str, str] = {
     "pybullet": "qddleg_core.simulation.pybullet_backend:create_backend",
     "fake": "qddleg_core.fake_backend:create_backend",
     "hardware": "qddleg_core.devices.hardware_backend:create_backend",
+    "hil": "qddleg_core.simulation.hil:create_backend",
 }
 
 

@@ -492,6 +492,10 @@ class SimulatedMitDrive:
         silent_after_s: Stop replying this long after the first frame (0: never).
         temperature_c: Reported temperature.
         error_code: Reported error code.
+        rotor: Integrate its own rotor (default). False: a plant sets ``theta_rad`` and
+            ``omega_rad_s`` and applies :meth:`torque_nm` to its joint every physics step
+            (hardware-in-the-loop, :mod:`qddleg_core.devices.plant`); :meth:`step` does
+            nothing.
     """
 
     can_id: int
@@ -504,6 +508,7 @@ class SimulatedMitDrive:
     silent_after_s: float = 0.0
     temperature_c: float = 30.0
     error_code: int = 0
+    rotor: bool = True
     load_torque_nm: float = 0.0
     theta_rad: float = 0.0
     omega_rad_s: float = 0.0
@@ -523,8 +528,9 @@ class SimulatedMitDrive:
         return min(max(tau, self.ranges.torque_min_nm), self.ranges.torque_max_nm)
 
     def step(self, duration_s: float, max_step_s: float = 2e-4) -> None:
-        """Integrate the rotor for ``duration_s`` (semi-implicit Euler, sub-stepped)."""
-        if duration_s <= 0.0:
+        """Integrate the rotor for ``duration_s`` (semi-implicit Euler, sub-stepped); behind a
+        plant (``rotor=False``) the plant moves it instead."""
+        if duration_s <= 0.0 or not self.rotor:
             return
         # keep the explicit PD update stable: dt kd / J and dt sqrt(kp / J) well below 1
         c = self.command

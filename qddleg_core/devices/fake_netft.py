@@ -23,7 +23,9 @@ It behaves like a box:
 Profile, in the sensor frame (z up, the foot pressing down on the plate gives a negative Fz):
 ``Fz = -(weight_n + pulse_n while pulse_start_s <= t < pulse_start_s + pulse_duration_s)``
 with ``t`` from the start of streaming, plus optional Gaussian noise; constant torques
-``torque_nm`` (N m).
+``torque_nm`` (N m). Or, with a ``wrench_source`` (:attr:`FakeNetFt.wrench_source`, e.g. the
+hardware-in-the-loop stand's ground force in sensor axes, :mod:`qddleg_core.simulation.hil`),
+whatever that source says at the record's instant (noise still added).
 
 Fault injection: ``drop_every`` (skip every n-th record, the sequence still advances, so the
 client sees a gap), ``status`` (status word sent; :meth:`FakeNetFt.set_status`),
@@ -39,6 +41,7 @@ from __future__ import annotations
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
@@ -89,14 +92,27 @@ class FakeNetFtConfig:
     """More ``<tag>text</tag>`` fields on the calibration page (e.g. a wrong ``comrdtrate``)."""
 
 
+WrenchSource = Callable[[], tuple[np.ndarray, np.ndarray]]
+"""``() -> (force_n, torque_nm)``: the load on the sensor now, sensor axes, N and N m."""
+
+
 class FakeNetFt:
     """The fake sensor; :meth:`start` runs it in a thread, :meth:`run` in the caller.
 
     A context manager: ``with FakeNetFt(config).start() as fake:`` stops it on exit.
+
+    Args:
+        config: Settings.
+        wrench_source: The load to report instead of the configured profile (None: profile).
+            Without a thread, the owner of the source calls :meth:`handle_requests` and
+            :meth:`send_record` itself at the box's rate (the HIL stand does, on its clock).
     """
 
-    def __init__(self, config: FakeNetFtConfig | None = None) -> None:
+    def __init__(
+        self, config: FakeNetFtConfig | None = None, wrench_source: WrenchSource | None = None
+    ) -> None:
         self.config = config or FakeNetFtConfig()
+        self.wrench_source = wrench_source
         if self.config.rate_hz <= 0.0 or self.config.buffer_size < 1:
             raise ValueError("rate_hz must be > 0 and buffer_size >= 1")
         self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -200,10 +216,13 @@ class FakeNetFt:
     def force_n(self, t_s: float) -> np.ndarray:
         """Force the sensor reads (sensor frame) ``t_s`` after streaming started."""
         c = self.config
-        load = c.weight_n
-        if c.pulse_start_s <= t_s < c.pulse_start_s + c.pulse_duration_s:
-            load += c.pulse_n
-        force = np.array([0.0, 0.0, -load])
+        if self.wrench_source is not None:
+            force = np.asarray(self.wrench_source()[0], dtype=float)
+        else:
+            load = c.weight_n
+            if c.pulse_start_s <= t_s < c.pulse_start_s + c.pulse_duration_s:
+                load += c.pulse_n
+            force = np.array([0.0, 0.0, -load])
         if c.noise_n > 0.0:
             force = force + self._rng.normal(0.0, c.noise_n, 3)
         return force
@@ -213,7 +232,8 @@ class FakeNetFt:
         c = self.config
         counts = np.zeros(6, dtype=np.int64)
         force_units = self.force_n(t_s) / netft.force_unit_n(c.force_unit)
-        torque_units = np.asarray(c.torque_nm, dtype=float) / netft.torque_unit_nm(c.torque_unit)
+        torque = c.torque_nm if self.wrench_source is None else self.wrench_source()[1]
+        torque_units = np.asarray(torque, dtype=float) / netft.torque_unit_nm(c.torque_unit)
         counts[:3] = np.round(force_units * c.counts_per_force).astype(np.int64)
         counts[3:] = np.round(torque_units * c.counts_per_torque).astype(np.int64)
         return counts

@@ -12,11 +12,19 @@
 * Clock: :class:`~qddleg_core.clock.SteadyWallClock` -- wall-aligned at start, monotonic after
   (stamps, the trajectory schedule and every timeout never jump with the system clock).
 * Rail position (hip height): the thesis's stand has a rail but does not describe a rail
-  encoder, so the backend derives the hip height from the leg kinematics assuming the foot is
-  on the ground: ``z = -p_z(q)`` and ``z_dot = -J_z(q) q_dot`` (eq. 2.9). The estimate is exact
-  in stance and meaningless in flight; the F/T force tells which (``foot_contact`` in the
-  diagnostics, WARN while the foot is unloaded). It is always finite (no NaN in
-  ``/joint_states``).
+  encoder, so by default the backend derives the hip height from the leg kinematics assuming
+  the foot is on the ground: ``z = -p_z(q)`` and ``z_dot = -J_z(q) q_dot`` (eq. 2.9). The
+  estimate is exact in stance and meaningless in flight; the F/T force tells which
+  (``foot_contact`` in the diagnostics, WARN while the foot is unloaded). It is always finite
+  (no NaN in ``/joint_states``). A stand with a rail encoder
+  (:class:`~qddleg_core.devices.plant.RailEncoder`; the hardware-in-the-loop stand has a
+  simulated one) reports the measured height instead, valid in flight too.
+* Hardware-in-the-loop (:mod:`qddleg_core.simulation.hil`): with a
+  :class:`~qddleg_core.devices.plant.Plant` attached (:meth:`HardwareBackend.attach_plant`),
+  :meth:`~HardwareBackend.advance` first advances the plant (the simulated drives' torques act
+  on the pybullet joints, the simulated Net F/T streams the ground force), then runs the same
+  device cycle as on the real stand. A plant that simulates time (lockstep) gives the
+  backend its clock (``simulates_time``).
 * Wrench: the Net F/T under the foot reports the load the foot applies to it, in the sensor
   frame. With ``R`` the sensor's axes in the ``ground`` frame (``netft_rpy_rad``: roll, pitch,
   yaw, ``R = Rz(yaw) Ry(pitch) Rx(roll)``) and ``p`` its origin in ``ground``
@@ -41,6 +49,7 @@ from qddleg_core.contact import ContactConfig, ContactDetector
 from qddleg_core.devices import can_driver
 from qddleg_core.devices.mit_protocol import load_mit_presets
 from qddleg_core.devices.netft import NetFtClient, check_calibration, read_calibration
+from qddleg_core.devices.plant import Plant, RailEncoder
 from qddleg_core.errors import CalibrationMismatchError, CalibrationReadError
 from qddleg_core.kinematics import foot_jacobian, foot_position, inverse_kinematics
 from qddleg_core.leg import LegDescription
@@ -73,6 +82,21 @@ def ground_reaction(
     moment = np.array([py * fz - pz * fy, pz * fx - px * fz, px * fy - py * fx])  # p x F
     torque_g = rotation @ torque_sensor_nm + moment
     return -force_g, -torque_g
+
+
+def sensor_reading(
+    force_ground_n: np.ndarray,
+    torque_ground_nm: np.ndarray,
+    rotation: np.ndarray,
+    origin_m: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The sensor reading (sensor axes) of a ground reaction on the foot: the inverse of
+    :func:`ground_reaction` (``F_s = -R^T F``, ``T_s = R^T (p x F - T)``)."""
+    force_ground_n = np.asarray(force_ground_n, dtype=float)
+    force_sensor = -(rotation.T @ force_ground_n)
+    moment = np.cross(np.asarray(origin_m, dtype=float), force_ground_n)  # p x F
+    torque_sensor = rotation.T @ (moment - np.asarray(torque_ground_nm, dtype=float))
+    return force_sensor, torque_sensor
 
 
 def _pair(values: Any, name: str) -> list[float]:
@@ -138,19 +162,39 @@ class HardwareBackend:
         self._closed = False
         self._clock = SteadyWallClock()
         self._wrench_cache: tuple[Any, WrenchSample] | None = None
+        self.plant: Plant | None = None
+        self.rail_encoder: RailEncoder | None = None
         self.motors.enable(set_zero=set_zero_on_start)
         if self.ft is not None:
             self.ft.start()
 
+    def attach_plant(self, plant: Plant, rail_encoder: RailEncoder | None = None) -> None:
+        """Put ``plant`` behind the simulated devices (hardware-in-the-loop).
+
+        From now on :meth:`advance` advances the plant before each device cycle, and a plant
+        that simulates time gives the backend its clock; ``rail_encoder`` (if any) reports
+        the carriage height in :meth:`read`.
+        """
+        self.plant = plant
+        self.rail_encoder = rail_encoder
+        self.simulates_time = bool(plant.simulates_time)
+
     # --- LegBackend ---------------------------------------------------------------------
     def now_s(self) -> float:
-        """The stand's clock (s): wall-aligned monotonic time (time passes by itself)."""
+        """The stand's clock (s): wall-aligned monotonic time (time passes by itself), or the
+        plant's simulated time in lockstep hardware-in-the-loop."""
+        if self.simulates_time and self.plant is not None:
+            return self.plant.now_s()
         return self._clock.now_s()
 
     def advance(self, duration_s: float, source: SetpointSource) -> None:
-        """Service the devices once, commanding ``source``'s setpoint now; return at once."""
-        del duration_s
+        """Service the devices once, commanding ``source``'s setpoint now; return at once.
+
+        With a plant attached it is advanced first (by ``duration_s`` when it simulates time,
+        else to the present), so the cycle sees the plant's state at the cycle's time."""
         started = time.perf_counter()
+        if self.plant is not None:
+            self.plant.advance(duration_s)
         pumped = None if self.simulator_threaded else self.simulator
         if pumped is not None:
             pumped.pump()  # frames sent since the last cycle (e.g. enter motor mode)
@@ -187,6 +231,8 @@ class HardwareBackend:
         jacobian = foot_jacobian(float(q[0]), float(q[1]), l1, l2)
         z = -float(foot_z)
         z_dot = -float(jacobian[1] @ qd)
+        if self.rail_encoder is not None:
+            z, z_dot = self.rail_encoder.rail_m()
         if not (math.isfinite(z) and math.isfinite(z_dot)):
             z, z_dot = 0.0, 0.0
         state = LegState(
@@ -204,13 +250,18 @@ class HardwareBackend:
         if self._wrench_cache is None or self._wrench_cache[0] is not sample:
             force, torque = ground_reaction(sample.force_n, sample.torque_nm, self.ft_rotation,
                                             self.ft_origin_m)
-            stamp = self._clock.from_monotonic_s(sample.received_s)
+            # lockstep HIL: records arrive within the advance that made them, at plant time
+            stamp = (now if self.simulates_time
+                     else self._clock.from_monotonic_s(sample.received_s))
             self._wrench_cache = (sample, WrenchSample(stamp, force, torque))
             self.contact.update(stamp, float(force[2]))
         return self._wrench_cache[1]
 
     def reset(self) -> None:
-        """Clear a latched motor fault and re-enter motor mode (the leg is not moved)."""
+        """Clear a latched motor fault and re-enter motor mode (the leg is not moved; a
+        hardware-in-the-loop plant puts its simulated leg back into the start pose)."""
+        if self.plant is not None:
+            self.plant.reset()
         self.motors.reset_fault()
 
     def tare(self) -> bool:
@@ -227,15 +278,19 @@ class HardwareBackend:
                                          "no F/T sensor configured (wrench is zero)"))
         self.read()  # feeds the newest F/T sample to the contact detector
         contact = self.contact.in_contact is True
+        encoder = self.rail_encoder is not None
         values = (
-            ("rail_source", "kinematics (hip height with the foot on the ground)"),
+            ("rail_source", "rail encoder" if encoder
+             else "kinematics (hip height with the foot on the ground)"),
             ("foot_contact", str(contact)),
             ("cycles", str(self.cycles)),
             ("max_service_s", f"{self.max_service_s:.6f}"),
             ("simulated_motors", str(self.simulator is not None)),
+            ("hardware_in_the_loop", str(self.plant is not None)),
         )
-        level = HealthStatus.OK if contact or self.ft is None else HealthStatus.WARN
-        message = ("rail from kinematics, foot on the ground" if contact else
+        level = HealthStatus.OK if contact or encoder or self.ft is None else HealthStatus.WARN
+        message = ("rail from its encoder" if encoder else
+                   "rail from kinematics, foot on the ground" if contact else
                    "rail from kinematics; foot unloaded: rail estimate not valid in flight")
         statuses.append(HealthStatus("qddleg hardware: rail", level, message, values))
         return statuses
@@ -258,6 +313,8 @@ class HardwareBackend:
             self.motors.bus.shutdown()
             if self.simulator is not None:
                 self.simulator.stop()
+            if self.plant is not None:
+                self.plant.close()
 
 
 def standing_pose(leg: LegDescription) -> tuple[float, float]:
@@ -285,8 +342,14 @@ def _netft_calibration(ft: NetFtClient, p: Mapping[str, Any]) -> None:
     ft.calibration = calibration
 
 
-def create_backend(parameters: Mapping[str, Any], leg: LegDescription) -> HardwareBackend:
+def create_backend(
+    parameters: Mapping[str, Any], leg: LegDescription, simulated_rotors: bool = True
+) -> HardwareBackend:
     """The backend from the bridge's parameter values (see qddleg_ros/backends.py).
+
+    ``simulated_rotors=False`` (hardware-in-the-loop, :mod:`qddleg_core.simulation.hil`):
+    the simulated drives do not integrate rotors of their own; a plant attached afterwards
+    moves them.
 
     Raises:
         ValueError: on inconsistent parameters (the node reports it and does not start);
@@ -358,6 +421,7 @@ def create_backend(parameters: Mapping[str, Any], leg: LegDescription) -> Hardwa
                 coulomb_nm=float(p.get("sim_motor_coulomb_nm", 0.002)),
                 reply_format=str(p.get("sim_motor_reply_format", "cubemars")),
                 silent_after_s=silent_after[i],
+                rotor=simulated_rotors,
             ))
         simulator = can_driver.SimulatedMotorBus(
             can_driver.open_bus(interface, channel), drives,

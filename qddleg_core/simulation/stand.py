@@ -45,7 +45,7 @@ import math
 import os
 import sys
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,6 +71,10 @@ knee at rest and the carriage 0.042 m/s faster every step (167 m/s^2 with no gro
 of the light knee-extensor links) and still 18x that step at the slowest physics rate (100 Hz);
 it only keeps a diverging simulation finite.
 """
+
+
+JointTorqueLaw = Callable[[tuple[float, float], tuple[float, float]], tuple[float, float]]
+"""``(positions, velocities) -> torques`` of (hip, knee): what an external actuator applies."""
 
 
 def _flush_c_streams() -> None:
@@ -362,6 +366,30 @@ class SimulatedStand:
         if steps > 0:
             self.applied_torque_nm = np.array(applied)
             self.requested_torque_nm = np.array(requested)
+        self.time_s = self.step_count * self.dt_s
+
+    def step_torques(self, steps: int, joint_torques_nm: JointTorqueLaw) -> None:
+        """Advance ``steps`` physics steps applying ``joint_torques_nm(positions, velocities)``
+        (hip, knee; N m) evaluated at each step's start state, with no drive law or envelope
+        of the stand's own: the caller is the actuator (hardware-in-the-loop drives,
+        :mod:`qddleg_core.simulation.hil`)."""
+        p, cid, body = self._p, self.client, self.body
+        actuated = self._actuated
+        torque_mode = p.TORQUE_CONTROL
+        applied: tuple[float, float] = (0.0, 0.0)
+        for _ in range(steps):
+            states = p.getJointStates(body, actuated, physicsClientId=cid)
+            applied = joint_torques_nm(
+                (states[0][0], states[1][0]), (states[0][1], states[1][1])
+            )
+            p.setJointMotorControlArray(
+                body, actuated, torque_mode, forces=applied, physicsClientId=cid
+            )
+            p.stepSimulation(physicsClientId=cid)
+            self.step_count += 1
+        if steps > 0:
+            self.applied_torque_nm = np.array(applied)
+            self.requested_torque_nm = np.array(applied)
         self.time_s = self.step_count * self.dt_s
 
     # --- measurements -----------------------------------------------------------------------

@@ -8,8 +8,11 @@ out each group gets SIGINT, then SIGTERM after ``--stop-timeout`` seconds, then 
 process is left behind.
 
 Sets: ``sim`` = optimiser, sim-bridge, controller, force-logger; ``hardware`` = optimiser,
-hardware-bridge, controller, force-logger. ``--timing lockstep`` runs the bridge in lockstep
-and the controller with ``timing: lockstep`` (one answer per joint state) and ``use_sim_time``.
+hardware-bridge, controller, force-logger; ``hil`` = the hardware set with the hardware bridge
+on ``config/hardware_bridge_hil.yaml`` (hardware-in-the-loop: the real device code path
+against the pybullet stand, docs/hardware.md). ``--timing lockstep`` runs the bridge in
+lockstep (sim and hil) and the controller with ``timing: lockstep`` (one answer per joint
+state) and ``use_sim_time``.
 The controller owns every gain (they travel with its setpoints): the bridge gets none.
 """
 
@@ -44,7 +47,10 @@ NODE_CONFIG = {
 SETS = {
     "sim": ("optimiser", "sim-bridge", "controller", "force-logger"),
     "hardware": ("optimiser", "hardware-bridge", "controller", "force-logger"),
+    "hil": ("optimiser", "hardware-bridge", "controller", "force-logger"),
 }
+SET_CONFIG = {"hil": {"hardware-bridge": "hardware_bridge_hil.yaml"}}
+"""Parameter files a set uses instead of :data:`NODE_CONFIG` (``--params`` still wins)."""
 
 
 def _format(value: Any) -> str:
@@ -100,14 +106,15 @@ def node_set(
     for subcommand in SETS[kind]:
         if subcommand in skip:
             continue
-        chosen = (params_files or {}).get(subcommand, NODE_CONFIG[subcommand])
+        default = SET_CONFIG.get(kind, {}).get(subcommand, NODE_CONFIG[subcommand])
+        chosen = (params_files or {}).get(subcommand, default)
         try:
             path = resolve_params_file(chosen)
         except FileNotFoundError as error:
             raise ValueError(f"{subcommand}: {error}") from None
         overrides: dict[str, Any] = {}
         if subcommand.endswith("bridge"):
-            if subcommand == "sim-bridge":
+            if subcommand == "sim-bridge" or kind == "hil":
                 overrides["timing"] = timing
             if leg_description:
                 overrides["leg_description"] = leg_description

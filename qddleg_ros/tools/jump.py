@@ -19,6 +19,11 @@ optimiser service plans with its detailed-leg model (default: link masses, rotor
 motor's line), or with ``--realistic-planner box`` with the knee-extensor model under the
 largest box inside the line. The tool never publishes a plan itself.
 
+``--stand hil`` jumps the same knee-extensor plan on the hardware-in-the-loop stand: the
+hardware bridge's device code path (MIT drives on the virtual CAN bus, the Net F/T over UDP)
+against the pybullet leg (``qddleg bringup hil``, config/hardware_bridge_hil.yaml,
+docs/hardware.md); the same 10 % target.
+
 ``--target-apex H`` sets the optimiser's ``target_apex_m`` parameter at bring-up: the service
 plans a jump to the apex ``H`` (m) with the least Joule heat instead of the highest jump
 (docs/optimiser.md "Jump to a height"); an infeasible target stops the tool with the service's
@@ -50,7 +55,13 @@ from qddleg_ros.tools.bringup import ProcessSet, node_set
 
 THESIS_TAU_MAX_NM = 9.7
 THESIS_OMEGA_MAX_RAD_S = 37.0
-STANDS = {"knee_extensor": "leg_knee_extensor.yaml", "realistic": "leg.yaml"}
+STANDS = {"knee_extensor": "leg_knee_extensor.yaml", "realistic": "leg.yaml",
+          "hil": "leg_knee_extensor.yaml"}
+STAND_SETS = {"hil": "hil"}
+"""The bringup set of a stand (default ``sim``): ``hil`` runs the hardware bridge's device code
+path against the pybullet stand (config/hardware_bridge_hil.yaml)."""
+KNEE_EXTENSOR_PLANS = ("knee_extensor", "hil")
+"""Stands jumping the knee-extensor plan, held to the 10 % target."""
 TOLERANCE = 0.10
 STAND_RETRY_S = 3.0
 """Enabled but not standing for this long: ask to enable (move to the stand pose) again."""
@@ -705,7 +716,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "force-logger": {"autostart": False, "output_dir": str((out / "bags").resolve())},
         "optimiser": optimiser,
     }
-    specs = node_set("sim", str(leg_path), args.command_mode, args.timing, extra=extra)
+    specs = node_set(STAND_SETS.get(args.stand, "sim"), str(leg_path), args.command_mode,
+                     args.timing, extra=extra)
     log_path = out / "nodes.log"
     log_path.write_text("")
     echo = (lambda line: print(line, flush=True)) if args.verbose else None
@@ -964,11 +976,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"qddleg jump: cannot write {args.json}: {error}", file=sys.stderr)
             return 2
         print(f"summary: {args.json}")
-    if args.stand == "knee_extensor" and not (
+    if args.stand in KNEE_EXTENSOR_PLANS and not (
         summary["within_10_percent"] and summary["lands_and_stands"]
     ):
         print(
-            "qddleg jump: the knee-extensor stand missed the 10 % target or a limit",
+            f"qddleg jump: the {args.stand} stand missed the 10 % target or a limit",
             file=sys.stderr,
         )
         return 1

@@ -1,0 +1,200 @@
+"""Hardware-in-the-loop stand: the pybullet leg behind the real device interfaces.
+
+Unit tests of the plant seam (a drive's own torque reaches its joint through the gear ratio,
+the replies report the joint through the gear, no energy is created, the simulated Net F/T
+streams the ground force through the mounting transform, the rail encoder), and one
+``qddleg jump --stand hil`` end to end against the same plan on the sim stand.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import REPO, ros_env
+
+from qddleg_core.backend import ActuatorSetpoint
+from qddleg_core.devices.hardware_backend import (
+    ground_reaction,
+    rotation_rpy,
+    sensor_reading,
+    standing_pose,
+)
+from qddleg_core.leg import config_path, load_leg_description
+from qddleg_core.records import HealthStatus
+
+LEG = load_leg_description(config_path("leg_knee_extensor.yaml"))
+_channels = itertools.count()
+
+
+@pytest.fixture
+def hil():
+    from qddleg_core.simulation.hil import create_backend
+
+    made = []
+
+    def _make(**parameters):
+        values = {"can_interface": "virtual", "simulate_motors": True, "timing": "lockstep",
+                  "can_channel": f"hil_{next(_channels)}_{time.monotonic_ns()}",
+                  "netft_calibration": "check", **parameters}
+        backend = create_backend(values, parameters.pop("leg", LEG))
+        made.append(backend)
+        return backend
+
+    yield _make
+    for backend in made:
+        backend.close()
+
+
+def hold_stand(kp: float = 30.0, kd: float = 0.5) -> ActuatorSetpoint:
+    q0 = np.array(standing_pose(LEG))
+    return ActuatorSetpoint(q0, np.zeros(2), np.full(2, kp), np.full(2, kd), np.zeros(2))
+
+
+def test_sensor_reading_inverts_ground_reaction() -> None:
+    rotation = rotation_rpy(np.pi, 0.1, -0.4)
+    origin = np.array([0.05, -0.01, 0.02])
+    force, torque = np.array([1.0, -0.5, 6.0]), np.array([0.01, 0.2, -0.03])
+    reading = sensor_reading(force, torque, rotation, origin)
+    back = ground_reaction(reading[0], reading[1], rotation, origin)
+    assert back[0] == pytest.approx(force) and back[1] == pytest.approx(torque)
+
+
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_drive_torque_reaches_the_joint_through_the_gear(hil, direction) -> None:
+    backend = hil(motor_directions=[direction, direction])
+    plant = backend.plant
+    setpoint = ActuatorSetpoint.effort([0.05, 0.2])
+    for _ in range(20):
+        backend.advance(0.001, setpoint)
+    for i, joint in enumerate(backend.motors.joints):
+        drive = plant.drives[i]
+        # what the drive decided (its MIT law, motor side) x GR x direction = joint torque
+        expected = direction * joint.gear_ratio * drive.torque_nm()
+        assert plant.drive_torque_nm[i] == pytest.approx(expected, rel=1e-12)
+        assert plant.applied_torque_nm[i] == pytest.approx(expected, rel=1e-12)
+        assert plant.stand.applied_torque_nm[i] == pytest.approx(expected, rel=1e-12)
+        # the feed-forward went out through the codec: one 12-bit torque LSB
+        lsb = (drive.ranges.torque_max_nm - drive.ranges.torque_min_nm) / 4095
+        assert direction * drive.torque_nm() * joint.gear_ratio == pytest.approx(
+            [0.05, 0.2][i], abs=joint.gear_ratio * lsb)
+    # the drive's PD law runs at the plant's state: stiffness through GR^2
+    backend.advance(0.001, hold_stand(kp=20.0, kd=0.0))
+    drive, joint = plant.drives[1], backend.motors.joints[1]
+    assert drive.command.kp == pytest.approx(20.0 / joint.gear_ratio**2, rel=2e-3)
+    q_knee = float(plant.stand.joint_positions_velocities()[0][2])
+    assert drive.theta_rad == pytest.approx(joint.motor_position(q_knee), abs=1e-6)
+
+
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_replies_report_the_joint_state_through_the_gear(hil, direction) -> None:
+    backend = hil(motor_directions=[direction, direction], joint_zero_at_stand_pose=False,
+                  joint_zero_positions_rad=[-2.3, 1.6])
+    plant = backend.plant
+    # put the simulated leg in the air, moving, and read it back over CAN
+    plant.stand.reset((0.3, -2.35, 1.62), (0.0, 1.5, -2.0))
+    plant.sync_drives()
+    backend.advance(0.0, ActuatorSetpoint.zero_torque())
+    state, _ = backend.read()
+    position, velocity = plant.stand.joint_positions_velocities()
+    gear = backend.motors.joints[1].gear_ratio
+    assert state.position[1:] == pytest.approx(position[1:], abs=2 * 25.0 / 65535 / gear)
+    assert state.velocity[1:] == pytest.approx(velocity[1:], abs=2 * 2400.0 / 4095 / gear)
+    # the zero offset: the drive reads 0 where the joint is at its configured zero
+    joint = backend.motors.joints[0]
+    assert joint.motor_position(-2.3) == pytest.approx(0.0, abs=1e-12)
+    assert plant.drives[0].theta_rad == pytest.approx(joint.motor_position(position[1]))
+    # the rail encoder reports the carriage in flight (the kinematic estimate cannot)
+    assert state.position[0] == pytest.approx(position[0], abs=1e-5)
+
+
+def test_no_energy_created_under_damping(hil) -> None:
+    backend = hil(netft_enabled=False)
+    stand = backend.plant.stand
+    stand.reset((0.45, -2.2, 1.4), (0.5, 6.0, -8.0))  # in the air, joints swinging
+    backend.plant.sync_drives()
+    start = stand.mechanical_energy_j()
+    work = 0.0
+    damping = ActuatorSetpoint.damping(0.3)
+    for _ in range(100):
+        _, before = stand.joint_positions_velocities()
+        backend.advance(0.001, damping)
+        _, after = stand.joint_positions_velocities()
+        work += 0.001 * float(np.dot(stand.applied_torque_nm, 0.5 * (before[1:] + after[1:])))
+    end = stand.mechanical_energy_j()
+    assert work < 0.0  # damping through the drives only takes energy out
+    assert end <= start + 1e-4
+    assert end - start == pytest.approx(work, abs=0.02 * abs(work) + 1e-4)
+
+
+def test_force_sensor_streams_the_ground_force_through_the_mounting(hil) -> None:
+    # sensor mounted upside down and 2 cm ahead: the bridge's transform must undo it
+    backend = hil(netft_rpy_rad=[np.pi, 0.0, 0.0], netft_origin_m=[0.02, 0.0, 0.0])
+    for _ in range(1500):
+        backend.advance(0.001, hold_stand())
+    _, wrench = backend.read()
+    force, _ = backend.plant.stand.ground_force()
+    assert wrench.force[2] == pytest.approx(LEG.total_mass_kg * 9.81, rel=0.02)
+    assert wrench.force == pytest.approx(force, abs=0.01)  # 1e6 counts per N, 1 ms old
+    assert backend.ft.calibration is not None  # the box's calibration page was read
+    assert backend.now_s() == pytest.approx(1.5) and backend.simulates_time
+    statuses = {s.name: s for s in backend.health()}
+    assert statuses["qddleg hardware: force/torque"].level == HealthStatus.OK
+    assert statuses["qddleg hardware: rail"].level == HealthStatus.OK
+    # tare with the leg standing zeroes the load (the real client's software bias)
+    assert backend.tare()
+    for _ in range(5):
+        backend.advance(0.001, hold_stand())
+    assert abs(backend.read()[1].force[2]) < 0.05
+
+
+def test_realtime_plant_follows_the_wall_clock(hil) -> None:
+    backend = hil(timing="realtime", netft_enabled=False)
+    assert not backend.simulates_time
+    started = time.monotonic()
+    while time.monotonic() - started < 0.2:
+        backend.advance(0.001, hold_stand())
+        time.sleep(0.001)
+    elapsed = time.monotonic() - started
+    assert backend.plant.now_s() == pytest.approx(elapsed - backend.plant.skipped_s, abs=0.01)
+
+
+# --- end to end -----------------------------------------------------------------------------
+
+
+def run_jump(out: Path, *options: str) -> dict:
+    summary_path = out / "summary.json"
+    out.mkdir(parents=True, exist_ok=True)
+    completed = subprocess.run(
+        [sys.executable, "-m", "qddleg_ros.cli", "jump", "--out", str(out / "out"),
+         "--json", str(summary_path), *options],
+        capture_output=True, text=True, env=ros_env(), cwd=REPO, timeout=300,
+    )
+    log = out / "out" / "nodes.log"
+    assert completed.returncode == 0, (
+        completed.stdout + completed.stderr + (log.read_text()[-4000:] if log.exists() else "")
+    )
+    return json.loads(summary_path.read_text())
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_hil_jump_matches_the_sim_stand(tmp_path: Path) -> None:
+    """``qddleg jump --stand hil`` (lockstep: deterministic on the loaded 2-core CI machine)
+    jumps, lands and stands, the apex within 5 % of the same plan on the sim stand."""
+    hil_summary = run_jump(tmp_path / "hil", "--stand", "hil")
+    sim_summary = run_jump(tmp_path / "sim")
+    assert hil_summary["predicted"]["apex_m"] == pytest.approx(
+        sim_summary["predicted"]["apex_m"], rel=1e-6)  # the same plan
+    hil_run, sim_run = hil_summary["achieved"], sim_summary["achieved"]
+    assert hil_run["apex_m"] == pytest.approx(sim_run["apex_m"], rel=0.05)
+    # the rail encoder's apex agrees with the flight time the force sensor saw
+    assert hil_run["apex_from_flight_time_m"] == pytest.approx(hil_run["apex_m"], rel=0.10)
+    assert hil_summary["lands_and_stands"] and hil_run["limits"]["within_limits"]
+    assert hil_run["final_height_m"] == pytest.approx(LEG.stand_height_m, abs=0.01)
