@@ -70,26 +70,30 @@ def test_sensor_reading_inverts_ground_reaction() -> None:
 def test_drive_torque_reaches_the_joint_through_the_gear(hil, direction) -> None:
     backend = hil(motor_directions=[direction, direction])
     plant = backend.plant
-    setpoint = ActuatorSetpoint.effort([0.05, 0.2])
+    hold = hold_stand()
+    setpoint = ActuatorSetpoint(hold.position_rad, hold.velocity_rad_s, hold.kp_nm_per_rad,
+                                hold.kd_nm_s_per_rad, np.array([0.05, 0.2]))
     for _ in range(20):
         backend.advance(0.001, setpoint)
+    start_q = plant.stand.joint_positions_velocities()[0][1:]
+    plant.advance(plant.stand.dt_s)  # one physics step under the command the drives hold now
     for i, joint in enumerate(backend.motors.joints):
         drive = plant.drives[i]
-        # what the drive decided (its MIT law, motor side) x GR x direction = joint torque
+        # what the drive decided (its MIT law at the step's state, motor side) x d GR is the
+        # torque on the joint
         expected = direction * joint.gear_ratio * drive.torque_nm()
+        assert abs(expected) > 0.01
         assert plant.drive_torque_nm[i] == pytest.approx(expected, rel=1e-12)
         assert plant.applied_torque_nm[i] == pytest.approx(expected, rel=1e-12)
         assert plant.stand.applied_torque_nm[i] == pytest.approx(expected, rel=1e-12)
-        # the feed-forward went out through the codec: one 12-bit torque LSB
+        # the feed-forward went out through the codec: within one 12-bit torque LSB
         lsb = (drive.ranges.torque_max_nm - drive.ranges.torque_min_nm) / 4095
-        assert direction * drive.torque_nm() * joint.gear_ratio == pytest.approx(
+        assert direction * drive.command.torque_nm * joint.gear_ratio == pytest.approx(
             [0.05, 0.2][i], abs=joint.gear_ratio * lsb)
-    # the drive's PD law runs at the plant's state: stiffness through GR^2
-    backend.advance(0.001, hold_stand(kp=20.0, kd=0.0))
-    drive, joint = plant.drives[1], backend.motors.joints[1]
-    assert drive.command.kp == pytest.approx(20.0 / joint.gear_ratio**2, rel=2e-3)
-    q_knee = float(plant.stand.joint_positions_velocities()[0][2])
-    assert drive.theta_rad == pytest.approx(joint.motor_position(q_knee), abs=1e-6)
+        # the gains through GR^2, the state through the mounting
+        assert drive.command.kp == pytest.approx(30.0 / joint.gear_ratio**2, rel=2e-3)
+        assert drive.theta_rad == pytest.approx(joint.motor_position(float(start_q[i])),
+                                                abs=1e-9)
 
 
 @pytest.mark.parametrize("direction", [1.0, -1.0])
@@ -115,22 +119,38 @@ def test_replies_report_the_joint_state_through_the_gear(hil, direction) -> None
 
 
 def test_no_energy_created_under_damping(hil) -> None:
+    """The plant adds no energy: the leg gains at most the drives' work, and under damping
+    commanded through the drives that work is negative (a damping torque well above the
+    codec's 6.8 mN m joint-side torque LSB, whose half-LSB offsets would otherwise dominate)."""
     backend = hil(netft_enabled=False)
-    stand = backend.plant.stand
-    stand.reset((0.45, -2.2, 1.4), (0.5, 6.0, -8.0))  # in the air, joints swinging
-    backend.plant.sync_drives()
+    plant = backend.plant
+    stand = plant.stand
+    stand.reset((0.45, -2.2, 1.4), (0.5, 3.0, -3.0))  # in the air, joints swinging
+    plant.sync_drives()
+    law = plant.joint_torques_nm
+    work = [0.0]
+    last: list = []  # torques and speeds of the previous step: trapezoidal work
+
+    def metered(positions, velocities):
+        if last:
+            torques, speeds = last.pop()
+            work[0] += stand.dt_s * sum(t * 0.5 * (a + b)
+                                        for t, a, b in zip(torques, speeds, velocities))
+        torques = law(positions, velocities)
+        last.append((torques, velocities))
+        return torques
+
+    plant.joint_torques_nm = metered
+    backend.advance(0.0, ActuatorSetpoint.damping(0.05))  # enable, first command
     start = stand.mechanical_energy_j()
-    work = 0.0
-    damping = ActuatorSetpoint.damping(0.3)
     for _ in range(100):
-        _, before = stand.joint_positions_velocities()
-        backend.advance(0.001, damping)
-        _, after = stand.joint_positions_velocities()
-        work += 0.001 * float(np.dot(stand.applied_torque_nm, 0.5 * (before[1:] + after[1:])))
+        backend.advance(0.001, ActuatorSetpoint.damping(0.05))
+    metered(*(tuple(v[1:]) for v in stand.joint_positions_velocities()))
     end = stand.mechanical_energy_j()
-    assert work < 0.0  # damping through the drives only takes energy out
-    assert end <= start + 1e-4
-    assert end - start == pytest.approx(work, abs=0.02 * abs(work) + 1e-4)
+    assert work[0] < -1e-4  # damping through the drives takes energy out
+    assert end < start
+    # no more energy than the drives put in (joint stops and the solver only take energy out)
+    assert end - start <= work[0] + 2e-5
 
 
 def test_force_sensor_streams_the_ground_force_through_the_mounting(hil) -> None:
