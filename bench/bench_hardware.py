@@ -25,6 +25,13 @@ Figures:
   client`` (the box stops streaming: re-requested with backoff); median and max in ms, and
   whether any injected value was ever published.
 
+* HIL jump (the hardware-in-the-loop stand, docs/hardware.md "HIL"): ``qddleg jump --stand
+  hil`` beside ``qddleg jump`` (sim stand), same plan, lockstep: the apex of each and the gap;
+  and the HIL device loop (hardware backend + pybullet plant, in-process, holding the stand):
+  lockstep cycles per wall second (1 ms of plant time each, 4 physics steps, both drives over
+  the virtual bus, one F/T record over UDP), and at 1 kHz on the wall clock (realtime) the
+  overruns and the plant time skipped after stalls.
+
 Run: ``.venv/bin/python bench/bench_hardware.py [seconds]``.
 """
 
@@ -208,12 +215,74 @@ def bench_netft_recovery(trials: int = 10) -> dict[str, tuple[float, float]]:
     return figures
 
 
+def bench_hil_jump() -> dict[str, float]:
+    """Apex of ``qddleg jump --stand hil`` and of the sim stand's ``qddleg jump`` (lockstep)."""
+    import json
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    apex = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for name, options in (("hil", ["--stand", "hil"]), ("sim", [])):
+            out = Path(folder) / name
+            started = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "qddleg_ros.cli", "jump", "--out", str(out),
+                            "--json", str(out / "summary.json"), *options], check=True,
+                           capture_output=True, timeout=300)
+            summary = json.loads((out / "summary.json").read_text())
+            apex[f"apex {name} (m)"] = float(summary["achieved"]["apex_m"])
+            apex[f"wall time {name} jump (s)"] = time.perf_counter() - started
+    apex["apex HIL vs sim (%)"] = 100.0 * (apex["apex hil (m)"] / apex["apex sim (m)"] - 1.0)
+    return apex
+
+
+def bench_hil_loop(duration_s: float) -> dict[str, float]:
+    """HIL device loop rates (see the module docstring)."""
+    from qddleg_core.backend import ActuatorSetpoint
+    from qddleg_core.devices.hardware_backend import standing_pose
+    from qddleg_core.leg import config_path, load_leg_description
+    from qddleg_core.simulation.hil import create_backend
+
+    leg = load_leg_description(config_path("leg_knee_extensor.yaml"))
+    hold = ActuatorSetpoint(np.array(standing_pose(leg)), np.zeros(2), np.full(2, 30.0),
+                            np.full(2, 0.5), np.zeros(2))
+    figures = {}
+    for timing in ("lockstep", "realtime"):
+        backend = create_backend({"can_interface": "virtual", "simulate_motors": True,
+                                  "can_channel": f"bench_hil_{timing}", "timing": timing}, leg)
+        try:
+            cycles = overruns = 0
+            started = time.perf_counter()
+            if timing == "lockstep":
+                while time.perf_counter() - started < duration_s:
+                    backend.advance(0.001, hold)
+                    cycles += 1
+                figures["lockstep cycles per wall second"] = cycles / (
+                    time.perf_counter() - started)
+            else:
+                for late in paced_cycles(duration_s, 0.001, resync=True):
+                    backend.advance(0.001, hold)
+                    overruns += int(late)
+                    cycles += 1
+                assert backend.plant is not None
+                figures["realtime 1 kHz cycles per second"] = cycles / (
+                    time.perf_counter() - started)
+                figures["realtime overruns"] = float(overruns)
+                figures["realtime plant time skipped (ms)"] = backend.plant.skipped_s * 1e3
+        finally:
+            backend.close()
+    return figures
+
+
 def main() -> None:
     duration = float(sys.argv[1]) if len(sys.argv) > 1 and sys.argv[1][0].isdigit() else 5.0
     pumped = bench_motors(duration, threaded=False)
     threaded = bench_motors(duration, threaded=True)
     ft = bench_netft(duration)
     recovery = bench_netft_recovery()
+    hil_loop = bench_hil_loop(duration)
+    hil_jump = bench_hil_jump()
     print(f"{'two MIT drives, virtual bus, 1 kHz':<44}{'pumped':>12}{'threaded':>12}")
     for key, value in pumped.items():
         print(f"  {key:<42}{value:>12.1f}{threaded[key]:>12.1f}")
@@ -226,6 +295,9 @@ def main() -> None:
             print(f"  {key:<42}{median:>12.0f}{worst:>12.0f}  (counts, all trials)")
         else:
             print(f"  {key:<42}{median:>12.1f}{worst:>12.1f}")
+    print(f"{'HIL stand (knee-extensor plan, lockstep jump)':<44}{'value':>12}")
+    for key, value in {**hil_jump, **hil_loop}.items():
+        print(f"  {key:<42}{value:>12.4g}")
 
 
 if __name__ == "__main__":

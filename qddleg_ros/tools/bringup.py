@@ -1,4 +1,4 @@
-"""``qddleg bringup sim|hardware``: start the node set as separate processes (no launch system).
+"""``qddleg bringup sim|hardware|hil``: start the node set as processes (no launch system).
 
 Each node runs as ``python -m qddleg_ros.cli <subcommand> --ros-args --params-file
 config/<node>.yaml [-p name:=value ...]`` in its own process group, with
