@@ -84,8 +84,14 @@ def node_parameters(subcommand: str) -> list[tuple[str, list[ParameterSpec]]]:
         backend = ParameterSpec("backend", default, "what the bridge talks to",
                                 choices=tuple(BACKEND_FACTORIES), read_only=True)
         groups = [("", [backend, *common_parameters(default)])]
-        groups += [(f"with backend:={kind}", list(specs))
-                   for kind, specs in BACKEND_PARAMETERS.items()]
+        listed: dict[str, str] = {}  # parameter name -> the first backend listing it
+        for kind, specs in BACKEND_PARAMETERS.items():
+            shared = sorted({listed[s.name] for s in specs if s.name in listed})
+            title = f"with backend:={kind}"
+            if shared:  # e.g. hil: the hardware and pybullet parameters, listed once above
+                title += f" (also every parameter of backend:={', '.join(shared)})"
+            groups.append((title, [s for s in specs if s.name not in listed]))
+            listed.update((s.name, kind) for s in specs if s.name not in listed)
         return groups
     raise KeyError(subcommand)
 
