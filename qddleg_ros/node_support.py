@@ -11,6 +11,7 @@ ExternalShutdownException, destroy the node, ``rclpy.try_shutdown()``).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import sys
@@ -339,6 +340,7 @@ def run_node(
     args: Sequence[str] | None = None,
     executor_factory: Callable[[], Any] | None = None,
     spin_timeout_s: float | None = None,
+    exit_process: bool = True,
 ) -> int:
     """Init rclpy, build the node, spin until shutdown, clean up (Jazzy demo pattern).
 
@@ -355,6 +357,9 @@ def run_node(
         spin_timeout_s: The ``timeout_sec`` of each ``spin_once`` (the node always spins with
             :func:`spin_once_through_shutdown` in a loop; EventsExecutor needs a timeout, its
             ``spin()`` busy-waits).
+        exit_process: After the teardown, end the process with the exit code at once
+            (:func:`_end_process`: no interpreter finalisation); False returns the code (for a
+            caller that goes on in the same process).
 
     Returns:
         Process exit code (0 on a clean shutdown or after help, 1 if the node could not start,
@@ -442,7 +447,27 @@ def run_node(
         rclpy.try_shutdown()
         watchdog.cancel()
         del executor  # destroyed here, after its nodes, not in arbitrary order at frame exit
+        if exit_process:
+            _end_process(code)
     return code
+
+
+def _end_process(code: int) -> None:
+    """Leave now: the middleware's context destroyed (peers learn at once that this participant
+    left), the streams flushed, then ``os._exit`` -- no interpreter finalisation. A sim bridge
+    that had closed everything cleanly still exited -11 now and then (2 of 7 fault-injection
+    runs, no Python stack: after faulthandler is disabled), i.e. in the finalisation's
+    arbitrary order of C++ and module destructors."""
+    import rclpy.utilities
+
+    try:
+        rclpy.utilities.get_default_context().destroy()
+    except Exception as error:  # noqa: BLE001 - leaving anyway
+        print(f"[qddleg] context destroy: {error!r}", file=sys.stderr)
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
 
 
 def _ignore_stop_signals() -> None:
