@@ -24,7 +24,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE_NAME]),
         ("share/" + PACKAGE_NAME, ["package.xml"]),
-        ("share/" + PACKAGE_NAME + "/config", sorted(glob("config/*.yaml"))),
+        ("share/" + PACKAGE_NAME + "/config",
+         sorted(glob("config/*.yaml")) + sorted(glob("config/*.eds"))),
     ],
     package_data={"qddleg_core": ["py.typed"]},
     install_requires=["setuptools"],

@@ -21,6 +21,7 @@ hardware_bridge:
     can_interface: socketcan       # socketcan on the stand; virtual with simulate_motors
     can_channel: can0              # ip link set can0 up type can bitrate 1000000
     can_bitrate: 1000000
+    drive_families: [mit, mit]       # mit | cia402 per joint (one family for both)
     motor_models: [thesis_bldc, thesis_bldc]   # hip, knee
     motor_can_ids: [1, 2]
     motor_directions: [1.0, 1.0]   # +1/-1: drive rotation vs joint angle (CCW positive)
@@ -32,6 +33,19 @@ hardware_bridge:
     motor_reply_wait_s: 0.0        # wait for this cycle's replies (s); 0 = never block
     motor_fault_damping_kd: 0.5    # after a motor fault: joint damping (N m s/rad) ...
     motor_fault_damping_duration_s: 1.0   # ... for this long, then zero torque
+    # CiA 402 drives (used with drive_families: [cia402, cia402]; docs/hardware.md)
+    cia402_mode: cst               # cst: host drive law -> target torque; csp: drive's own gains
+    cia402_eds: elmo_gold_cia402.eds   # object dictionary (config/ or absolute path)
+    cia402_encoders: [RMB20-abs-12bit, RMB20-abs-12bit]   # RLS RMB20 presets (counts/rev)
+    cia402_counts_per_rev: [0, 0]  # explicit counts per motor revolution; 0 = the preset's
+    cia402_rated_torque_nm: [0.0, 0.0]   # 0x6076 (per-mille unit); 0 = the motor's peak torque
+    cia402_max_torque_permille: [0, 0]   # 0x6072; 0 = the motor's peak torque
+    cia402_heartbeat_period_s: 0.01      # 0x1017 producer heartbeat time written to the drives
+    cia402_heartbeat_timeout_s: 0.1      # heartbeat consumer timeout -> fault
+    cia402_pdo_timeout_s: 0.05           # newest TPDO older than this -> fault
+    cia402_max_missed_cycles: 20         # consecutive SYNCs with TPDOs missing -> fault
+    cia402_tpdo_wait_s: 0.0005           # wait for this cycle's TPDOs (s)
+    sim_cia402_fault_after_s: [0.0, 0.0] # fault injection (simulated CiA 402 drives)
     simulate_motors: false         # true: simulated MIT drives in this process (virtual bus)
     sim_motor_thread: false
     sim_motor_reply_format: cubemars

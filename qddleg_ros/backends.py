@@ -50,6 +50,10 @@ HARDWARE_PARAMETERS: list[ParameterSpec] = [
     ParameterSpec("can_channel", "can0", "CAN channel (virtual: any name)", read_only=True),
     ParameterSpec("can_bitrate", 1000000, "CAN bit rate (bit/s; SocketCAN sets it in ip link)",
                   10000, 1000000, read_only=True),
+    ParameterSpec("drive_families", ["mit", "mit"],
+                  "drive family per joint (hip, knee): mit (MIT mini-cheetah protocol) or "
+                  "cia402 (CANopen CiA 402, e.g. Elmo Gold); one family for both joints",
+                  read_only=True),
     ParameterSpec("motor_models", ["thesis_bldc", "thesis_bldc"],
                   "MIT range preset per drive (hip, knee) from config/mit_motors.yaml",
                   read_only=True),
@@ -83,6 +87,46 @@ HARDWARE_PARAMETERS: list[ParameterSpec] = [
     ParameterSpec("motor_fault_damping_duration_s", 1.0,
                   "damping time after a motor fault before zero torque (s)", 0.0, 3600.0,
                   read_only=True),
+    # CiA 402 drives (drive_families cia402; qddleg_core.devices.cia402, docs/hardware.md)
+    ParameterSpec("cia402_mode", "cst",
+                  "cst: cyclic synchronous torque, the bridge's drive law on the host "
+                  "(target torque); csp: cyclic synchronous position with the drive's own "
+                  "gains (the setpoint's gains are not used)", choices=("cst", "csp"),
+                  read_only=True),
+    ParameterSpec("cia402_eds", "elmo_gold_cia402.eds",
+                  "object dictionary of the drives (file in config/ or absolute path)",
+                  read_only=True),
+    ParameterSpec("cia402_encoders", ["RMB20-abs-12bit", "RMB20-abs-12bit"],
+                  "encoder preset per drive (RMB20-abs-10bit..13bit, RMB20-inc-320..2048)",
+                  read_only=True),
+    ParameterSpec("cia402_counts_per_rev", [0, 0],
+                  "encoder counts per motor revolution per drive; 0 = the preset's", 0,
+                  1 << 30, read_only=True),
+    ParameterSpec("cia402_rated_torque_nm", [0.0, 0.0],
+                  "motor rated torque per drive (N m, written to 0x6076; the unit of the "
+                  "per-mille torques); 0 = the motor's peak torque", 0.0, 1000.0,
+                  read_only=True),
+    ParameterSpec("cia402_max_torque_permille", [0, 0],
+                  "torque limit 0x6072 per drive (per mille of rated); 0 = the motor's peak",
+                  0, 32767, read_only=True),
+    ParameterSpec("cia402_heartbeat_period_s", 0.01,
+                  "producer heartbeat time written to each drive's 0x1017 (s)", 0.001, 65.0,
+                  read_only=True),
+    ParameterSpec("cia402_heartbeat_timeout_s", 0.1,
+                  "heartbeat consumer: a drive silent this long trips the fault (s)", 0.002,
+                  10.0, read_only=True),
+    ParameterSpec("cia402_pdo_timeout_s", 0.05,
+                  "a drive whose newest TPDO is older than this trips the fault (s)", 0.002,
+                  10.0, read_only=True),
+    ParameterSpec("cia402_max_missed_cycles", 20,
+                  "SYNC overrun: this many consecutive cycles without every TPDO trip the "
+                  "fault (0 = off)", 0, 100000, read_only=True),
+    ParameterSpec("cia402_tpdo_wait_s", 0.0005,
+                  "wait at most this long each cycle for the TPDOs answering this cycle's "
+                  "SYNC (s)", 0.0, 0.001, read_only=True),
+    ParameterSpec("sim_cia402_fault_after_s", [0.0, 0.0],
+                  "fault injection: a simulated CiA 402 drive enters FAULT with an EMCY this "
+                  "long after its first SYNC (s; 0 = never)", 0.0, 1e6, read_only=True),
     # simulated drives in the bridge's own process (python-can virtual bus)
     ParameterSpec("simulate_motors", False,
                   "serve simulated MIT drives on the virtual bus in this process",

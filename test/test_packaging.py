@@ -84,6 +84,7 @@ def test_share_files_where_ament_looks(prefix: Path) -> None:
     assert marker.is_file()
     assert (prefix / "share" / PACKAGE / "package.xml").is_file()
     installed = {p.name for p in (prefix / "share" / PACKAGE / "config").glob("*.yaml")}
+    assert (prefix / "share" / PACKAGE / "config" / "elmo_gold_cia402.eds").exists()
     expected = {p.name for p in (REPO / "config").glob("*.yaml")}
     assert "optimiser.yaml" in installed and installed == expected
 

@@ -221,6 +221,10 @@ class MotorBus:
             self._send(joint.can_id, mit.EXIT_MOTOR_MODE)
         self.enabled = False
 
+    def close(self) -> None:
+        """Release the bus."""
+        self.bus.shutdown()
+
     def reset_fault(self) -> None:
         """Clear a latched fault and re-enter motor mode (drives must answer again in time)."""
         self.fault = None

@@ -1,4 +1,10 @@
-"""The bridge's ``hardware`` LegBackend: two MIT CAN drives (hip, knee) and an ATI Net F/T.
+"""The bridge's ``hardware`` LegBackend: two CAN drives (hip, knee) and an ATI Net F/T.
+
+* Drive families (``drive_families``): ``mit`` (default; MIT mini-cheetah protocol,
+  :class:`.can_driver.MotorBus`) or ``cia402`` (CANopen CiA 402 drives such as the thesis's
+  Elmo Gold Twitter, :class:`.cia402.Cia402Bus`, cyclic synchronous torque with the host's
+  DriveLaw torque). Both are a :class:`DriveBus`; one family per bus (mixing them on one CAN
+  bus is refused: an MIT drive's replies go to id 0, CANopen's NMT id).
 
 * :meth:`~HardwareBackend.advance` services the devices once and returns at once: drain CAN
   replies, check timeouts, ask the setpoint source for the setpoint now, evaluate the drive law
@@ -30,8 +36,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
-from typing import Any
+from collections.abc import Mapping, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -75,6 +81,65 @@ def ground_reaction(
     return -force_g, -torque_g
 
 
+class DriveBus(Protocol):
+    """What the backend needs from a drive family's host driver (MotorBus, Cia402Bus)."""
+
+    fault: str | None
+
+    def enable(self, set_zero: bool = False) -> None:
+        """Bring the drives into operation (non-blocking)."""
+        ...
+
+    def poll(self, wait_s: float = 0.0) -> int:
+        """Take the drives' newest replies (wait at most ``wait_s``), check timeouts."""
+        ...
+
+    def command(self, position_rad: Any, velocity_rad_s: Any, kp: Any, kd: Any,
+                feedforward_nm: Any, host_torque_nm: Any = None) -> None:
+        """Send one cycle's setpoints (joint side) and the DriveLaw's clipped torque."""
+        ...
+
+    def positions(self) -> np.ndarray:
+        """Joint positions (rad)."""
+        ...
+
+    def velocities(self) -> np.ndarray:
+        """Joint velocities (rad/s)."""
+        ...
+
+    def torques(self) -> np.ndarray:
+        """Joint torques (N m) the drives report."""
+        ...
+
+    def reset_fault(self) -> None:
+        """Clear a latched fault and enable the drives again."""
+        ...
+
+    def shutdown(self) -> None:
+        """Disable the drives."""
+        ...
+
+    def close(self) -> None:
+        """Release the bus."""
+        ...
+
+    def health(self, name: str) -> HealthStatus:
+        """One diagnostic status."""
+        ...
+
+
+class DriveSimulator(Protocol):
+    """In-process simulated drives serving a DriveBus's bus."""
+
+    def pump(self) -> int:
+        """Serve the frames waiting (synchronous simulators)."""
+        ...
+
+    def stop(self) -> None:
+        """Stop serving and release the bus."""
+        ...
+
+
 def _pair(values: Any, name: str) -> list[float]:
     items = list(values) if values is not None else []
     if len(items) == 1:
@@ -89,7 +154,7 @@ class HardwareBackend:
 
     Args:
         leg: Leg description (link lengths for the rail estimate, gear ratios, start pose).
-        motors: The CAN motor driver (already constructed; :meth:`start` enables it).
+        motors: The drives' host driver (already constructed and configured; enabled here).
         ft: The Net F/T client, or None to run without a sensor (zero wrench).
         simulator: In-process simulated drives serving ``motors``' bus, or None.
         ft_rotation: Sensor axes in ``ground``.
@@ -109,9 +174,9 @@ class HardwareBackend:
     def __init__(
         self,
         leg: LegDescription,
-        motors: can_driver.MotorBus,
+        motors: DriveBus,
         ft: NetFtClient | None,
-        simulator: can_driver.SimulatedMotorBus | None = None,
+        simulator: DriveSimulator | None = None,
         ft_rotation: np.ndarray | None = None,
         ft_origin_m: np.ndarray | None = None,
         contact: ContactConfig | None = None,
@@ -131,6 +196,8 @@ class HardwareBackend:
         self.contact = ContactDetector(contact)
         self._tare_pending = bool(tare_on_start)
         self.drive = DriveLaw((leg.hip_actuator.envelope, leg.knee_actuator.envelope))
+        if getattr(motors, "drive_law", False) is None:  # the CiA 402 fault damping's clip
+            motors.drive_law = self.drive  # type: ignore[attr-defined]
         self.requested_torque_nm = np.zeros(2)
         self.applied_torque_nm = np.zeros(2)
         self.cycles = 0
@@ -255,9 +322,18 @@ class HardwareBackend:
         finally:
             if self.ft is not None:
                 self.ft.close()
-            self.motors.bus.shutdown()
+            self.motors.close()
             if self.simulator is not None:
                 self.simulator.stop()
+
+
+def rotor_side_inertia_kg_m2(leg: LegDescription, joint: str, gear_ratio: float) -> float:
+    """A simulated rotor's inertia: the rotor's plus the link's about its joint through GR^2."""
+    actuator = leg.actuator(joint)
+    link = leg.thigh if joint == "hip" else leg.shank
+    link_inertia = link.inertia_kg_m2 + link.mass_kg * (link.com_fraction * link.length_m) ** 2
+    rotor = actuator.motor.rotor_inertia_kg_m2 * actuator.motor.internal_gear_ratio**2
+    return max(rotor + link_inertia / gear_ratio**2, 1e-7)
 
 
 def standing_pose(leg: LegDescription) -> tuple[float, float]:
@@ -301,13 +377,17 @@ def create_backend(parameters: Mapping[str, Any], leg: LegDescription) -> Hardwa
         contact_off_n=float(p.get("contact_off_n", 1.0)),
         contact_samples=int(p.get("contact_samples", 2)),
     )
-    presets = load_mit_presets()
-    models = [str(m) for m in p.get("motor_models", ["thesis_bldc", "thesis_bldc"])]
-    if len(models) == 1:
-        models *= 2
-    for model in models:
-        if model not in presets:
-            raise ValueError(f"unknown motor model {model!r}; known: {sorted(presets)}")
+    families = [str(f) for f in p.get("drive_families", ["mit", "mit"])]
+    if len(families) == 1:
+        families *= 2
+    for family in families:
+        if family not in DRIVE_FAMILIES:
+            raise ValueError(f"drive_families: unknown family {family!r}; known: "
+                             f"{list(DRIVE_FAMILIES)}")
+    if len(families) != 2 or families[0] != families[1]:
+        raise ValueError("drive_families: one family for both joints (an MIT drive replies "
+                         "on CAN id 0, CANopen's NMT id, so the two cannot share a bus)")
+    family = families[0]
     can_ids = [int(v) for v in _pair(p.get("motor_can_ids", [1, 2]), "motor_can_ids")]
     directions = _pair(p.get("motor_directions", [1.0, 1.0]), "motor_directions")
     leg_gears = (leg.hip_actuator.gear_ratio, leg.knee_actuator.gear_ratio)
@@ -318,6 +398,91 @@ def create_backend(parameters: Mapping[str, Any], leg: LegDescription) -> Hardwa
     else:
         zero_pose = _pair(p.get("joint_zero_positions_rad", [0.0, 0.0]),
                           "joint_zero_positions_rad")
+    rpy = [float(v) for v in p.get("netft_rpy_rad", [0.0, 0.0, 0.0])]
+    origin = [float(v) for v in p.get("netft_origin_m", [0.0, 0.0, 0.0])]
+    if len(rpy) != 3 or len(origin) != 3:
+        raise ValueError("netft_rpy_rad and netft_origin_m need 3 values each")
+    interface = str(p.get("can_interface", "socketcan"))
+    channel = str(p.get("can_channel", "can0"))
+    simulate = bool(p.get("simulate_motors", False))
+    if simulate and interface != "virtual":
+        raise ValueError("simulate_motors needs can_interface 'virtual'")
+    motors: DriveBus
+    simulator: DriveSimulator | None
+    if family == "cia402":
+        if bool(p.get("motor_set_zero_on_start", False)):
+            raise ValueError("motor_set_zero_on_start is not supported with cia402 drives "
+                             "(zero them by the drive's homing or joint_zero_positions_rad)")
+        from qddleg_core.devices import cia402_backend
+
+        motors, simulator = cia402_backend.create_drives(p, leg, can_ids, directions, gears,
+                                                         zero_pose, interface, channel,
+                                                         simulate)
+        threaded, reply_wait_s = True, float(p.get("cia402_tpdo_wait_s", 0.0005))
+    else:
+        motors, simulator = _create_mit_drives(p, leg, can_ids, directions, gears, zero_pose,
+                                               interface, channel, simulate)
+        threaded = bool(p.get("sim_motor_thread", False))
+        reply_wait_s = float(p.get("motor_reply_wait_s", 0.0))
+    ft = None
+    if bool(p.get("netft_enabled", True)):
+        try:
+            ft = NetFtClient(
+                sensor_address=str(p.get("netft_address", "127.0.0.1")),
+                sensor_port=int(p.get("netft_port", 49152)),
+                local_address=str(p.get("netft_local_address", "127.0.0.1")),
+                counts_per_force=float(p.get("netft_counts_per_force", 1e6)),
+                counts_per_torque=float(p.get("netft_counts_per_torque", 1e6)),
+                rate_hz=float(p.get("netft_rate_hz", 1000.0)),
+                stale_timeout_s=float(p.get("netft_stale_timeout_s", 0.05)),
+                hardware_bias=bool(p.get("netft_hardware_bias", False)),
+                buffered=bool(p.get("netft_buffered", False)),
+                sequence_window=int(p.get("netft_sequence_window", 1000)),
+                start_retry_max_s=float(p.get("netft_start_retry_max_s", 1.0)),
+                tare_samples=int(p.get("netft_tare_samples", 1)),
+            )
+        except (OSError, ValueError) as error:
+            motors.close()
+            if simulator is not None:
+                simulator.stop()
+            raise ValueError(f"cannot open the Net F/T client: {error}") from error
+        try:
+            _netft_calibration(ft, p)
+        except (CalibrationReadError, CalibrationMismatchError, ValueError):
+            ft.close()
+            motors.close()
+            if simulator is not None:
+                simulator.stop()
+            raise
+    return HardwareBackend(
+        leg, motors, ft, simulator,
+        ft_rotation=rotation_rpy(*rpy),
+        ft_origin_m=np.array(origin),
+        contact=contact,
+        set_zero_on_start=bool(p.get("motor_set_zero_on_start", False)),
+        tare_on_start=bool(p.get("netft_tare_on_start", False)),
+        simulator_threaded=threaded,
+        reply_wait_s=reply_wait_s,
+    )
+
+
+DRIVE_FAMILIES = ("mit", "cia402")
+"""Values of ``drive_families``: MIT mini-cheetah protocol, CANopen CiA 402."""
+
+
+def _create_mit_drives(
+    p: Mapping[str, Any], leg: LegDescription, can_ids: Sequence[int],
+    directions: Sequence[float], gears: Sequence[float], zero_pose: Sequence[float],
+    interface: str, channel: str, simulate: bool,
+) -> tuple[can_driver.MotorBus, can_driver.SimulatedMotorBus | None]:
+    """The MIT drives' host driver (and simulated drives) from the parameters."""
+    presets = load_mit_presets()
+    models = [str(m) for m in p.get("motor_models", ["thesis_bldc", "thesis_bldc"])]
+    if len(models) == 1:
+        models *= 2
+    for model in models:
+        if model not in presets:
+            raise ValueError(f"unknown motor model {model!r}; known: {sorted(presets)}")
     joints = [
         can_driver.JointMotorConfig(
             joint=JOINTS[i],
@@ -330,30 +495,16 @@ def create_backend(parameters: Mapping[str, Any], leg: LegDescription) -> Hardwa
         )
         for i in range(2)
     ]
-    rpy = [float(v) for v in p.get("netft_rpy_rad", [0.0, 0.0, 0.0])]
-    origin = [float(v) for v in p.get("netft_origin_m", [0.0, 0.0, 0.0])]
-    if len(rpy) != 3 or len(origin) != 3:
-        raise ValueError("netft_rpy_rad and netft_origin_m need 3 values each")
-    interface = str(p.get("can_interface", "socketcan"))
-    channel = str(p.get("can_channel", "can0"))
-    simulate = bool(p.get("simulate_motors", False))
-    if simulate and interface != "virtual":
-        raise ValueError("simulate_motors needs can_interface 'virtual'")
     simulator = None
     if simulate:
         silent_after = _pair(p.get("sim_motor_silent_after_s", [0.0, 0.0]),
                              "sim_motor_silent_after_s")
         drives = []
         for i, name in enumerate(JOINTS):
-            actuator = leg.actuator(name)
-            link = leg.thigh if name == "hip" else leg.shank
-            link_inertia = link.inertia_kg_m2 + link.mass_kg * (link.com_fraction
-                                                                * link.length_m) ** 2
-            rotor = actuator.motor.rotor_inertia_kg_m2 * actuator.motor.internal_gear_ratio**2
             drives.append(can_driver.SimulatedMitDrive(
                 can_id=can_ids[i],
                 ranges=presets[models[i]],
-                inertia_kg_m2=max(rotor + link_inertia / gears[i] ** 2, 1e-7),
+                inertia_kg_m2=rotor_side_inertia_kg_m2(leg, name, gears[i]),
                 viscous_nm_s_per_rad=float(p.get("sim_motor_viscous_nm_s_per_rad", 1e-6)),
                 coulomb_nm=float(p.get("sim_motor_coulomb_nm", 0.002)),
                 reply_format=str(p.get("sim_motor_reply_format", "cubemars")),
@@ -377,43 +528,4 @@ def create_backend(parameters: Mapping[str, Any], leg: LegDescription) -> Hardwa
         if simulator is not None:
             simulator.stop()
         raise
-    ft = None
-    if bool(p.get("netft_enabled", True)):
-        try:
-            ft = NetFtClient(
-                sensor_address=str(p.get("netft_address", "127.0.0.1")),
-                sensor_port=int(p.get("netft_port", 49152)),
-                local_address=str(p.get("netft_local_address", "127.0.0.1")),
-                counts_per_force=float(p.get("netft_counts_per_force", 1e6)),
-                counts_per_torque=float(p.get("netft_counts_per_torque", 1e6)),
-                rate_hz=float(p.get("netft_rate_hz", 1000.0)),
-                stale_timeout_s=float(p.get("netft_stale_timeout_s", 0.05)),
-                hardware_bias=bool(p.get("netft_hardware_bias", False)),
-                buffered=bool(p.get("netft_buffered", False)),
-                sequence_window=int(p.get("netft_sequence_window", 1000)),
-                start_retry_max_s=float(p.get("netft_start_retry_max_s", 1.0)),
-                tare_samples=int(p.get("netft_tare_samples", 1)),
-            )
-        except (OSError, ValueError) as error:
-            motors.bus.shutdown()
-            if simulator is not None:
-                simulator.stop()
-            raise ValueError(f"cannot open the Net F/T client: {error}") from error
-        try:
-            _netft_calibration(ft, p)
-        except (CalibrationReadError, CalibrationMismatchError, ValueError):
-            ft.close()
-            motors.bus.shutdown()
-            if simulator is not None:
-                simulator.stop()
-            raise
-    return HardwareBackend(
-        leg, motors, ft, simulator,
-        ft_rotation=rotation_rpy(*rpy),
-        ft_origin_m=np.array(origin),
-        contact=contact,
-        set_zero_on_start=bool(p.get("motor_set_zero_on_start", False)),
-        tare_on_start=bool(p.get("netft_tare_on_start", False)),
-        simulator_threaded=bool(p.get("sim_motor_thread", False)),
-        reply_wait_s=float(p.get("motor_reply_wait_s", 0.0)),
-    )
+    return motors, simulator
