@@ -243,6 +243,7 @@ class Cia402Status:
     fresh: int = 0  # TPDOs (bit 0: TPDO1, bit 1: TPDO2) received since the newest SYNC
     last_heartbeat_s: float = -math.inf
     nmt_state: int = -1
+    operational_seen: bool = False
     emcys: int = 0
     emcy_code: int = 0
     emcy_register: int = 0
@@ -279,6 +280,7 @@ class Cia402Bus:
 
     PROBLEM_HOLD_S = 2.0
     RESET_GRACE_S = 0.5
+    SDO_TIMEOUT_S = 1.0
     LATENCY_SAMPLES = 1 << 16
 
     def __init__(
@@ -332,6 +334,7 @@ class Cia402Bus:
         self.latencies_s: collections.deque[float] = collections.deque(
             maxlen=self.LATENCY_SAMPLES)
         self._reset_until_s = -math.inf
+        self._missing: list[str] = []
         self._condition = threading.Condition()
         self._problem_count = 0
         self._last_problem_s = -math.inf
@@ -357,6 +360,8 @@ class Cia402Bus:
         value, index = interpolation_time_period(self.cycle_period_s)
         for joint in self.joints:
             node = canopen.RemoteNode(joint.node_id, str(self.eds_path))
+            node.sdo.RESPONSE_TIMEOUT = self.SDO_TIMEOUT_S  # a loaded host answers late
+            node.sdo.MAX_RETRIES = 3
             self.network.add_node(node)
             self.nodes.append(node)
             node.nmt.send_command(0x80)  # enter pre-operational
@@ -386,7 +391,8 @@ class Cia402Bus:
             self.network.subscribe(0x280 + joint.node_id, self._tpdo2_callback(index_))
             self.network.subscribe(0x700 + joint.node_id, self._heartbeat_callback(index_))
             node.emcy.add_callback(self._emcy_callback(index_))
-            status.last_heartbeat_s = self.clock()  # the timeout runs from the start
+            status.last_heartbeat_s = self.clock()  # the timeouts run from the start
+            status.last_tpdo_s = status.last_heartbeat_s
             node.nmt.send_command(0x01)  # start remote node: operational
         self.configured = True
 
@@ -482,6 +488,7 @@ class Cia402Bus:
             del can_id, timestamp
             if data:
                 status.nmt_state = data[0] & 0x7F
+                status.operational_seen |= status.nmt_state == 5
                 status.last_heartbeat_s = self.clock()
 
         return callback
@@ -513,6 +520,10 @@ class Cia402Bus:
         if set_zero:
             raise ValueError("set zero is not supported on CiA 402 drives (use the drive's "
                              "homing or joint_zero_positions_rad)")
+        if not self.enabled:
+            now = self.clock()
+            for status in self.status:  # the TPDO timeout runs from here
+                status.last_tpdo_s = max(status.last_tpdo_s, now)
         self.enabled = True
 
     def wait_enabled(self, timeout_s: float = 1.0, period_s: float | None = None) -> bool:
@@ -673,7 +684,11 @@ class Cia402Bus:
 
     def _send_sync(self) -> None:
         with self._condition:
-            if self.syncs_sent and not all(s.fresh == 3 for s in self.status):
+            # counted once every drive has answered a SYNC (its first mapping takes a while)
+            answering = all(s.tpdos for s in self.status)
+            if answering and self.syncs_sent and not all(s.fresh == 3 for s in self.status):
+                self._missing = [j.joint for j, s in zip(self.joints, self.status)
+                                 if s.fresh != 3]
                 self.missed_cycles += 1
                 self.consecutive_missed += 1
             else:
@@ -698,8 +713,8 @@ class Cia402Bus:
             return
         now = self.clock()
         if self.max_missed_cycles > 0 and self.consecutive_missed > self.max_missed_cycles:
-            self._trip(f"SYNC overrun: TPDOs missing for {self.consecutive_missed} consecutive "
-                       "cycles", now)
+            self._trip(f"SYNC overrun: TPDOs of {', '.join(self._missing)} missing for "
+                       f"{self.consecutive_missed} consecutive cycles", now)
             return
         resetting = now < self._reset_until_s
         for joint, status in zip(self.joints, self.status):
@@ -707,10 +722,9 @@ class Cia402Bus:
             if now - status.last_heartbeat_s > self.heartbeat_timeout_s:
                 self._trip(f"{name}: no heartbeat for {now - status.last_heartbeat_s:.3f} s",
                            now)
-            elif status.nmt_state not in (-1, 5) and not resetting:
+            elif status.operational_seen and status.nmt_state != 5 and not resetting:
                 self._trip(f"{name}: left NMT operational (state {status.nmt_state})", now)
-            elif (self.syncs_sent > self.max_missed_cycles
-                  and now - status.last_tpdo_s > self.pdo_timeout_s):
+            elif now - status.last_tpdo_s > self.pdo_timeout_s:
                 self._trip(f"{name}: no TPDO for {now - status.last_tpdo_s:.3f} s", now)
             elif status.state in (FAULT, FAULT_REACTION_ACTIVE) and not resetting:
                 self._trip(f"{name}: drive in {status.state}", now)
