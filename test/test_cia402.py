@@ -269,7 +269,9 @@ def test_sync_overrun_trips(rig) -> None:
     drives[1]._mapping_dirty = False
     drives[1]._tpdo = drives[1]._tpdo[:1]  # only TPDO1 answers: every cycle incomplete
     cycle(host, 0.1)
-    assert host.fault is not None and "SYNC overrun: TPDOs of knee" in host.fault, host.fault
+    assert host.fault is not None and "SYNC overrun: TPDOs of knee" in host.fault, (
+        host.fault, host.missed_cycles, host.consecutive_missed, host.syncs_sent,
+        [s.tpdos for s in host.status], [s.fresh for s in host.status])
     assert host.missed_cycles >= 5
 
 

@@ -168,7 +168,8 @@ def _subscribe(ros_node):
 SIM_ARGS = ("--ros-args", "--params-file", "config/hardware_bridge_sim.yaml")
 
 
-@pytest.mark.parametrize("name", ["hardware_bridge.yaml", "hardware_bridge_sim.yaml"])
+@pytest.mark.parametrize("name", ["hardware_bridge.yaml", "hardware_bridge_sim.yaml",
+                                  "hardware_bridge_cia402_sim.yaml"])
 def test_config_files_hold_only_valid_declared_parameters(name: str) -> None:
     import yaml
 
@@ -312,3 +313,82 @@ def test_envelope_cut_lowers_the_feedforward_the_drive_gets(rig) -> None:
     assert backend.applied_torque_nm[1] == pytest.approx(limit)
     # what the simulated drive computed from the frame it received (12-bit torque quantum)
     assert backend.motors.torques()[1] == pytest.approx(limit, abs=0.1)
+
+
+CIA402_SIM_ARGS = ("--ros-args", "--params-file", "config/hardware_bridge_cia402_sim.yaml")
+
+
+def test_backend_with_cia402_drives_holds_a_pose_and_trips_on_emcy(rig) -> None:
+    """drive_families cia402: simulated CiA 402 drives behind the same backend; the DriveLaw's
+    torque goes out as target torque; an EMCY trips damping then quick stop; reset enables."""
+    backend, _ = rig(drive_families=["cia402", "cia402"], netft_enabled=False,
+                     sim_cia402_fault_after_s=[0.0, 1.0])
+    q_stand = np.array(standing_pose(LEG))
+    target = q_stand + np.array([0.08, -0.06])
+    hold = ActuatorSetpoint(target, np.zeros(2), np.array([30.0, 30.0]), np.array([0.8, 0.8]),
+                            np.zeros(2))
+    run(backend, hold, 0.6)
+    state, _ = backend.read()
+    assert state.position[1:] == pytest.approx(target, abs=0.01)
+    assert status(backend, "motors").level != HealthStatus.ERROR
+    run(backend, hold, 0.6)  # the knee drive faults 1 s after its first SYNC
+    motors = status(backend, "motors")
+    assert motors.level == HealthStatus.ERROR and "EMCY" in motors.message, motors.message
+    backend.reset()
+    run(backend, hold, 0.3)
+    assert backend.motors.fault is None and status(backend, "motors").level != HealthStatus.ERROR
+    backend.close()
+    assert all(d.state == "SWITCH ON DISABLED" for d in backend.simulator.drives.values())
+
+
+def test_mixed_drive_families_refused() -> None:
+    with pytest.raises(ValueError, match="one family"):
+        create_backend({"can_interface": "virtual", "drive_families": ["mit", "cia402"]}, LEG)
+    with pytest.raises(ValueError, match="unknown family"):
+        create_backend({"can_interface": "virtual", "drive_families": ["ethercat"]}, LEG)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_hardware_bridge_node_on_cia402_drives_holds_a_pose(start_node, ros_node) -> None:
+    """config/hardware_bridge_cia402_sim.yaml: the bridge publishes joint states and holds a
+    commanded pose on simulated CiA 402 drives."""
+    from std_msgs.msg import Header
+
+    from qddleg_core.trajectory import SetpointTrajectory
+    from qddleg_msgs_py import names, qos
+    from qddleg_msgs_py.conversions import setpoint_trajectory_to_msg
+    from trajectory_msgs.msg import JointTrajectory
+
+    node = start_node("hardware-bridge", *CIA402_SIM_ARGS, "-p", "netft_enabled:=false")
+    states, _, diagnostics = _subscribe(ros_node)
+    command_pub = ros_node.create_publisher(JointTrajectory, names.JOINT_TRAJECTORY_TOPIC,
+                                            qos.COMMAND_QOS)
+    heartbeat_pub = ros_node.create_publisher(Header, names.CONTROLLER_HEARTBEAT_TOPIC,
+                                              qos.COMMAND_QOS)
+    assert spin_until(ros_node, lambda: len(states) > 50, 30.0), node.output()
+    assert list(states[-1][1].name) == ["rail", "hip", "knee"]
+    start = np.array(states[-1][1].position[1:])
+    assert start == pytest.approx(standing_pose(LEG), abs=0.01)
+    target = start + np.array([0.1, -0.1])
+    assert wait_for(lambda: command_pub.get_subscription_count() > 0, 5.0)
+    hold = setpoint_trajectory_to_msg(SetpointTrajectory.hold(target, (30.0, 30.0), (0.8, 0.8)))
+    deadline = time.monotonic() + 10.0
+    sent = 0
+    while time.monotonic() < deadline and np.max(np.abs(
+            np.array(states[-1][1].position[1:]) - target)) > 0.01:
+        if sent % 25 == 0:  # again until it moves: one sent before discovery is lost
+            command_pub.publish(hold)
+        sent += 1
+        heartbeat_pub.publish(Header())
+        spin_until(ros_node, lambda: False, 0.02)
+    for _ in range(25):  # held for half a second more
+        heartbeat_pub.publish(Header())
+        spin_until(ros_node, lambda: False, 0.02)
+    commands = [e.message for a in diagnostics[-1:] for e in a.status]
+    assert np.array(states[-1][1].position[1:]) == pytest.approx(target, abs=0.01), (
+        commands, node.output())
+    assert spin_until(ros_node, lambda: _level_of(diagnostics, "motors") is not None, 5.0)
+    assert _level_of(diagnostics, "motors") != 2, node.output()
+    assert node.alive()
+    assert node.stop() == 0, node.output()
