@@ -354,11 +354,11 @@ def test_hardware_bridge_node_on_cia402_drives_holds_a_pose(start_node, ros_node
     """config/hardware_bridge_cia402_sim.yaml: the bridge publishes joint states and holds a
     commanded pose on simulated CiA 402 drives."""
     from std_msgs.msg import Header
+    from trajectory_msgs.msg import JointTrajectory
 
     from qddleg_core.trajectory import SetpointTrajectory
     from qddleg_msgs_py import names, qos
     from qddleg_msgs_py.conversions import setpoint_trajectory_to_msg
-    from trajectory_msgs.msg import JointTrajectory
 
     node = start_node("hardware-bridge", *CIA402_SIM_ARGS, "-p", "netft_enabled:=false")
     states, _, diagnostics = _subscribe(ros_node)
