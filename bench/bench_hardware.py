@@ -27,10 +27,12 @@ Figures:
 
 * CiA 402 loop (two simulated CiA 402 drives, canopen on the virtual bus, cyclic synchronous
   torque, as ``config/hardware_bridge_cia402_sim.yaml``): per cycle the host sends both RPDOs
-  and one SYNC, then waits (at most 0.9 periods) for the four TPDOs that answer it. Achieved
+  and one SYNC, then waits (at most 0.9 periods) for the four TPDOs that answer it; the drives
+  pumped (served in the loop's thread, the bridge's default) or threaded. Achieved
   SYNC rate, SYNC -> last TPDO latency p50 / p99 per drive, missed cycles (a SYNC sent before
-  every TPDO of the previous one had arrived) at 1 kHz; then the same at 2, 3, 4, 6 and 8 kHz,
-  and the highest rate sustained (achieved >= 95 % of the rate and <= 1 % missed cycles).
+  every TPDO of the previous one had arrived), the loop's work per cycle (and how much of it is
+  the simulated drives, pumped) at 1 kHz; then the same at 2, 3, 4, 6 and 8 kHz, and the
+  highest rate sustained (achieved >= 95 % of the rate and <= 1 % missed cycles).
 
 Run: ``.venv/bin/python bench/bench_hardware.py [seconds]``.
 """
@@ -120,7 +122,8 @@ def bench_motors(duration_s: float, threaded: bool, period_s: float = 0.001) -> 
     }
 
 
-def bench_cia402(duration_s: float, rate_hz: float = 1000.0) -> dict[str, float]:
+def bench_cia402(duration_s: float, rate_hz: float = 1000.0,
+                 threaded: bool = False) -> dict[str, float]:
     """Two simulated CiA 402 drives and the host loop at ``rate_hz`` (see the docstring)."""
     from qddleg_core.devices import cia402
     from qddleg_core.devices.cia402_units import Cia402JointUnits
@@ -128,28 +131,39 @@ def bench_cia402(duration_s: float, rate_hz: float = 1000.0) -> dict[str, float]
     period_s = 1.0 / rate_hz
     channel = f"bench_cia402_{time.monotonic_ns()}"
     drives = [cia402.SimulatedCia402Drive(i, 4096, inertia_kg_m2=3.3e-6) for i in (1, 2)]
-    sim = cia402.SimulatedCia402Bus(cd.open_bus("virtual", channel), drives).start()
+    sim = cia402.SimulatedCia402Bus(cd.open_bus("virtual", channel), drives,
+                                    threaded=threaded).start()
     joints = [Cia402JointUnits(name, i, 4096, 23.3594, 0.5)
               for name, i in (("hip", 1), ("knee", 2))]
     host = cia402.Cia402Bus(cia402.open_network(cd.open_bus("virtual", channel)), joints,
                             cycle_period_s=period_s, heartbeat_timeout_s=10.0,
                             pdo_timeout_s=10.0, max_missed_cycles=0)
     overruns = cycles = 0
+    work_s = pump_s = 0.0
     zeros = np.zeros(2)
     torque = np.array([0.01, -0.01])
     try:
         host.configure()
         host.enable()
-        host.wait_enabled(2.0)
+        for _ in range(int(0.2 * rate_hz)):  # walk to operation enabled
+            host.poll()
+            host.command(zeros, zeros, zeros, zeros, zeros, host_torque_nm=zeros)
+            sim.pump()
+            host.poll(wait_s=0.9 * period_s)
         host.latencies_s.clear()
         missed_before, syncs_before = host.missed_cycles, host.syncs_sent
         started = time.perf_counter()
         for late in paced_cycles(duration_s, period_s, resync=True):
             if late:
                 overruns += 1
+            work_started = time.perf_counter()
             host.poll()
             host.command(zeros, zeros, zeros, zeros, zeros, host_torque_nm=torque)
+            pump_started = time.perf_counter()
+            sim.pump()  # pumped: the drives answer now (threaded: nothing to do)
+            pump_s += time.perf_counter() - pump_started
             host.poll(wait_s=0.9 * period_s)
+            work_s += time.perf_counter() - work_started
             cycles += 1
         elapsed = time.perf_counter() - started
         p50, p99, p_max = host.latency_percentiles_s(50, 99, 100)
@@ -168,7 +182,11 @@ def bench_cia402(duration_s: float, rate_hz: float = 1000.0) -> dict[str, float]
         "latency_p50_us": p50 * 1e6,
         "latency_p99_us": p99 * 1e6,
         "latency_max_us": p_max * 1e6,
+        "cycle_work_us": 1e6 * work_s / max(cycles, 1),
+        "of_which_sim_drives_us": 1e6 * pump_s / max(cycles, 1),
         "faults": 0.0 if host.fault is None else 1.0,
+        "drives_enabled": float(sum(st.state == cia402.OPERATION_ENABLED
+                                    for st in host.status)),
     }
 
 
@@ -274,8 +292,9 @@ def main() -> None:
     ft = bench_netft(duration)
     recovery = bench_netft_recovery()
     cia = bench_cia402(duration, 1000.0)
-    sweep = [bench_cia402(min(duration, 3.0), rate) for rate in (2000.0, 3000.0, 4000.0,
-                                                                 6000.0, 8000.0)]
+    cia_threaded = bench_cia402(duration, 1000.0, threaded=True)
+    rates = (2000.0, 3000.0, 4000.0, 6000.0, 8000.0)
+    sweep = [bench_cia402(min(duration, 3.0), rate) for rate in rates]
     print(f"{'two MIT drives, virtual bus, 1 kHz':<44}{'pumped':>12}{'threaded':>12}")
     for key, value in pumped.items():
         print(f"  {key:<42}{value:>12.1f}{threaded[key]:>12.1f}")
@@ -288,10 +307,11 @@ def main() -> None:
             print(f"  {key:<42}{median:>12.0f}{worst:>12.0f}  (counts, all trials)")
         else:
             print(f"  {key:<42}{median:>12.1f}{worst:>12.1f}")
-    print(f"{'two CiA 402 drives (canopen, virtual bus)':<44}{'1 kHz':>12}")
+    print(f"{'two CiA 402 drives (canopen, virtual bus), 1 kHz':<44}{'pumped':>12}"
+          f"{'threaded':>12}")
     for key, value in cia.items():
-        print(f"  {key:<42}{value:>12.1f}")
-    print(f"{'CiA 402 loop rate sweep':<20}{'rate Hz':>10}{'SYNC Hz':>10}{'missed %':>10}"
+        print(f"  {key:<42}{value:>12.1f}{cia_threaded[key]:>12.1f}")
+    print(f"{'CiA 402 loop rate sweep (pumped)':<20}{'rate Hz':>10}{'SYNC Hz':>10}{'missed %':>10}"
           f"{'p50 us':>10}{'p99 us':>10}")
     sustained = 1000.0 if cia["sync_rate_hz"] >= 950.0 and cia["missed_percent"] <= 1.0 else 0.0
     for figures in sweep:

@@ -217,11 +217,41 @@ def default_eds_path() -> Path:
     return config_path("elmo_gold_cia402.eds")
 
 
+NOTIFIER_CYCLE_S = 0.01
+"""Receive timeout of canopen's notifier thread (its default 1 s delays a stop by that long)."""
+
+
 def open_network(bus: can.BusABC) -> canopen.Network:
     """A connected ``canopen.Network`` on an open python-can bus (canopen's notifier thread)."""
     network = canopen.Network(bus)
+    network.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S
     network.connect()
     return network
+
+
+def stop_notifier(network: canopen.Network) -> None:
+    """Stop the network's notifier thread: frames are then fed by :func:`drain`."""
+    if network.notifier is not None:
+        network.notifier.stop(1.0)
+        network.notifier = None
+
+
+def drain(network: canopen.Network, timeout_s: float = 0.0) -> int:
+    """Feed every frame waiting on the network's bus to canopen (``Network.notify``); with a
+    timeout, wait that long for the first one. Returns the number of frames (-1: bus error)."""
+    taken = 0
+    bus = network.bus
+    while bus is not None:
+        try:
+            message = bus.recv(timeout=timeout_s if not taken else 0.0)
+        except (can.CanError, OSError, ValueError):
+            return -1
+        if message is None:
+            break
+        if not message.is_error_frame and not message.is_remote_frame:
+            network.notify(message.arbitration_id, message.data, message.timestamp)
+        taken += 1
+    return taken
 
 
 # --- host --------------------------------------------------------------------------------------
@@ -275,6 +305,9 @@ class Cia402Bus:
         fault_damping_kd: Joint damping after a fault (N m s/rad) ...
         fault_damping_duration_s: ... for this long, then quick stop and zero torque.
         drive_law: The backend's DriveLaw (the damping torque goes through its clip).
+        receive_in_loop: From the first cycle on, read the bus in :meth:`poll` (canopen's
+            notifier thread stopped: no thread competes for the GIL with the loop) instead of
+            in the notifier thread. SDO needs the notifier: use it before the first cycle.
         clock: Monotonic clock (s).
     """
 
@@ -297,6 +330,7 @@ class Cia402Bus:
         fault_damping_kd: float = 0.5,
         fault_damping_duration_s: float = 1.0,
         drive_law: DriveLaw | None = None,
+        receive_in_loop: bool = True,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if mode not in MODES:
@@ -316,6 +350,8 @@ class Cia402Bus:
         self.fault_damping_kd = float(fault_damping_kd)
         self.fault_damping_duration_s = float(fault_damping_duration_s)
         self.drive_law = drive_law
+        self.receive_in_loop = bool(receive_in_loop)
+        self.bus_errors = 0
         self.clock = clock
         self.status = [Cia402Status(position_rad=joint.joint_position_rad(
             joint.zero_offset_counts)) for joint in self.joints]
@@ -575,7 +611,20 @@ class Cia402Bus:
     def poll(self, wait_s: float = 0.0) -> int:
         """Wait at most ``wait_s`` for every drive's TPDOs of the newest SYNC, then check the
         timeouts. Returns the number of drives whose TPDOs of the newest SYNC are in."""
-        if wait_s > 0.0:
+        if self.receive_in_loop and self.configured:
+            stop_notifier(self.network)
+            deadline = time.monotonic() + wait_s
+            while True:
+                remaining = deadline - time.monotonic()
+                waiting = wait_s > 0.0 and remaining > 0.0 and not all(
+                    s.fresh == 3 for s in self.status)
+                taken = drain(self.network, remaining if waiting else 0.0)
+                if taken < 0:
+                    self.bus_errors += 1
+                    break
+                if not waiting or taken == 0:
+                    break
+        elif wait_s > 0.0:
             deadline = time.monotonic() + wait_s
             with self._condition:
                 while not all(s.fresh == 3 for s in self.status):
@@ -605,6 +654,8 @@ class Cia402Bus:
         """
         if not self.configured:
             return
+        if self.receive_in_loop:
+            stop_notifier(self.network)
         self.cycles += 1
         n = len(self.joints)
         q_des = np.asarray(position_rad, dtype=float).reshape(n)
@@ -767,6 +818,7 @@ class Cia402Bus:
             ("frames_sent", str(self.frames_sent)),
             ("send_errors", str(self.send_errors)),
             ("missed_cycles", str(self.missed_cycles)),
+            ("bus_errors", str(self.bus_errors)),
         ]
         for joint, status in zip(self.joints, self.status):
             prefix = f"{joint.joint}_"
@@ -793,7 +845,7 @@ class Cia402Bus:
             states = ", ".join(s.state.lower() for s in self.status)
             return HealthStatus(name, HealthStatus.WARN, f"drives not in operation ({states})",
                                 tuple(values), "canopen")
-        problems = self.send_errors + self.missed_cycles
+        problems = self.send_errors + self.missed_cycles + self.bus_errors
         if problems != self._problem_count:
             self._problem_count = problems
             self._last_problem_s = now
@@ -1059,18 +1111,23 @@ class SimulatedCia402Drive:
 
 
 class SimulatedCia402Bus:
-    """Serves simulated CiA 402 drives on a python-can bus (canopen's notifier thread).
+    """Serves simulated CiA 402 drives on a python-can bus.
 
     :meth:`start` boots the drives (boot-up message, pre-operational, heartbeat producer) and
-    connects the network; each SYNC integrates every rotor up to the present wall time under
-    :attr:`lock` and lets every drive apply its RPDOs and send its TPDOs.
+    connects the network, served by canopen's notifier thread (SDO set-up, NMT). Each SYNC
+    integrates every rotor up to the present wall time under :attr:`lock` and lets every drive
+    apply its RPDOs and send its TPDOs. **Pumped** (``threaded=False``): the first
+    :meth:`pump` stops the notifier, and from then on the caller serves the frames waiting
+    synchronously (the bridge pumps right after sending its RPDOs and SYNC, so the drives
+    answer within the cycle and no thread competes for the GIL); **threaded**: the notifier
+    goes on serving, asynchronous like a real bus.
     """
 
-    threaded = True
-
     def __init__(self, bus: can.BusABC, drives: Sequence[SimulatedCia402Drive],
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, threaded: bool = True) -> None:
+        self.threaded = bool(threaded)
         self.network = canopen.Network(bus)
+        self.network.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S
         self.drives = {drive.node_id: drive for drive in drives}
         self.clock = clock
         self.lock = threading.Lock()
@@ -1096,8 +1153,12 @@ class SimulatedCia402Bus:
             self.network.disconnect()
 
     def pump(self) -> int:
-        """Nothing to do: the drives answer from the notifier thread."""
-        return 0
+        """Pumped: serve every frame waiting (the first call stops the notifier); threaded:
+        nothing to do. Returns the number of frames served."""
+        if self.threaded:
+            return 0
+        stop_notifier(self.network)
+        return max(0, drain(self.network))
 
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
         del can_id, data, timestamp

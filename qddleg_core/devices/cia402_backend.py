@@ -108,7 +108,9 @@ def create_drives(
                 fault_after_s=fault_after[i],
             )
             drives.append(drive)  # rotor at 0 counts: the zero pose
-        simulator = cia402.SimulatedCia402Bus(open_bus(interface, channel), drives).start()
+        simulator = cia402.SimulatedCia402Bus(
+            open_bus(interface, channel), drives,
+            threaded=bool(p.get("sim_motor_thread", False))).start()
     try:
         network = cia402.open_network(
             open_bus(interface, channel, int(p.get("can_bitrate", 1_000_000))))

@@ -418,7 +418,8 @@ def create_backend(parameters: Mapping[str, Any], leg: LegDescription) -> Hardwa
         motors, simulator = cia402_backend.create_drives(p, leg, can_ids, directions, gears,
                                                          zero_pose, interface, channel,
                                                          simulate)
-        threaded, reply_wait_s = True, float(p.get("cia402_tpdo_wait_s", 0.0005))
+        threaded = bool(p.get("sim_motor_thread", False))
+        reply_wait_s = float(p.get("cia402_tpdo_wait_s", 0.0005))
     else:
         motors, simulator = _create_mit_drives(p, leg, can_ids, directions, gears, zero_pose,
                                                interface, channel, simulate)
