@@ -287,12 +287,13 @@ def test_shutdown_disables_the_drives(rig) -> None:
 
 def test_csp_holds_a_position_with_the_drive_gains(rig) -> None:
     host, _, drives = rig(mode="csp", directions=(1.0, 1.0), zeros=(0, 0))
+    assert host.nodes[0].sdo[0x6060].raw == 8  # SDO before the loop reads the bus itself
     host.enable()
     assert host.wait_enabled(2.0), host.fault
     target = np.array([0.05, -0.03])
     cycle(host, 0.6, position=target)
     assert host.positions() == pytest.approx(target, abs=0.005)
-    assert host.nodes[0].sdo[0x6060].raw == 8
+    assert host.status[0].mode_display == 8
 
 
 def test_canopen_base_node_402_drives_the_simulated_drive() -> None:
