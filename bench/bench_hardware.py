@@ -311,11 +311,11 @@ def main() -> None:
           f"{'threaded':>12}")
     for key, value in cia.items():
         print(f"  {key:<42}{value:>12.1f}{cia_threaded[key]:>12.1f}")
-    print(f"{'CiA 402 loop rate sweep (pumped)':<20}{'rate Hz':>10}{'SYNC Hz':>10}{'missed %':>10}"
+    print(f"{'CiA 402 rate sweep (pumped)':<30}{'rate Hz':>10}{'SYNC Hz':>10}{'missed %':>10}"
           f"{'p50 us':>10}{'p99 us':>10}")
     sustained = 1000.0 if cia["sync_rate_hz"] >= 950.0 and cia["missed_percent"] <= 1.0 else 0.0
     for figures in sweep:
-        print(f"{'':<20}{figures['rate_hz']:>10.0f}{figures['sync_rate_hz']:>10.0f}"
+        print(f"{'':<30}{figures['rate_hz']:>10.0f}{figures['sync_rate_hz']:>10.0f}"
               f"{figures['missed_percent']:>10.1f}{figures['latency_p50_us']:>10.0f}"
               f"{figures['latency_p99_us']:>10.0f}")
         if (figures["sync_rate_hz"] >= 0.95 * figures["rate_hz"]
