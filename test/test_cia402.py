@@ -185,6 +185,16 @@ def test_enable_torque_moves_the_rotor_and_latency(rig) -> None:
     assert moved[0] > 0.01 and moved[1] > 0.01  # both joints forward, whatever the direction
     assert drives[0].omega_rad_s > 0.0 and drives[1].omega_rad_s < 0.0  # knee direction -1
     assert host.torques() == pytest.approx([1.0, 1.0], abs=0.02)
+    # the wire's units: counts of the rotor angle, direction and zero offset of each joint
+    cycle(host, 0.01, torque=(1.0, 1.0))
+    hip, knee = host.joints
+    theta_hip, theta_knee = drives[0].theta_rad, drives[1].theta_rad
+    counts_per_rad = 4096 / (2 * math.pi)
+    assert host.positions()[0] == pytest.approx(theta_hip / GR, abs=3 * hip.rad_per_count
+                                                + 0.02)
+    assert host.positions()[1] == pytest.approx(
+        -(theta_knee * counts_per_rad - 1000) * knee.rad_per_count, abs=0.02)
+    assert drives[0].torque_nm() == pytest.approx(1.0 / GR, abs=0.5 * 0.5e-3)  # motor side
     assert host.status[0].mode_display == 10
     p50, p99 = host.latency_percentiles_s(50, 99)
     print(f"SYNC->TPDO latency p50 {p50 * 1e6:.0f} us, p99 {p99 * 1e6:.0f} us, "

@@ -563,7 +563,8 @@ class Cia402Bus:
         self.enabled = True
 
     def wait_enabled(self, timeout_s: float = 1.0, period_s: float | None = None) -> bool:
-        """Cycle (zero torque) until every drive is in operation enabled (tests, tools)."""
+        """Cycle (zero torque) until every drive is in operation enabled (tests, tools; real
+        or threaded simulated drives: nothing is pumped here)."""
         period = self.cycle_period_s if period_s is None else period_s
         deadline = self.clock() + timeout_s
         zeros = np.zeros(len(self.joints))
