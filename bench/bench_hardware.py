@@ -31,6 +31,14 @@ Figures:
   lockstep cycles per wall second (1 ms of plant time each, 4 physics steps, both drives over
   the virtual bus, one F/T record over UDP), and at 1 kHz on the wall clock (realtime) the
   overruns and the plant time skipped after stalls.
+* CiA 402 loop (two simulated CiA 402 drives, canopen on the virtual bus, cyclic synchronous
+  torque, as ``config/hardware_bridge_cia402_sim.yaml``): per cycle the host sends both RPDOs
+  and one SYNC, then waits (at most 0.9 periods) for the four TPDOs that answer it; the drives
+  pumped (served in the loop's thread, the bridge's default) or threaded. Achieved
+  SYNC rate, SYNC -> last TPDO latency p50 / p99 per drive, missed cycles (a SYNC sent before
+  every TPDO of the previous one had arrived), the loop's work per cycle (and how much of it is
+  the simulated drives, pumped) at 1 kHz; then the same at 2, 3, 4, 6 and 8 kHz, and the
+  highest rate sustained (achieved >= 95 % of the rate and <= 1 % missed cycles).
 
 Run: ``.venv/bin/python bench/bench_hardware.py [seconds]``.
 """
@@ -117,6 +125,74 @@ def bench_motors(duration_s: float, threaded: bool, period_s: float = 0.001) -> 
         "latency_p99_us": float(np.percentile(lat, 99)),
         "latency_max_us": float(lat.max()),
         "faults": 0.0 if host.fault is None else 1.0,
+    }
+
+
+def bench_cia402(duration_s: float, rate_hz: float = 1000.0,
+                 threaded: bool = False) -> dict[str, float]:
+    """Two simulated CiA 402 drives and the host loop at ``rate_hz`` (see the docstring)."""
+    from qddleg_core.devices import cia402
+    from qddleg_core.devices.cia402_units import Cia402JointUnits
+
+    period_s = 1.0 / rate_hz
+    channel = f"bench_cia402_{time.monotonic_ns()}"
+    drives = [cia402.SimulatedCia402Drive(i, 4096, inertia_kg_m2=3.3e-6) for i in (1, 2)]
+    sim = cia402.SimulatedCia402Bus(cd.open_bus("virtual", channel), drives,
+                                    threaded=threaded).start()
+    joints = [Cia402JointUnits(name, i, 4096, 23.3594, 0.5)
+              for name, i in (("hip", 1), ("knee", 2))]
+    host = cia402.Cia402Bus(cia402.open_network(cd.open_bus("virtual", channel)), joints,
+                            cycle_period_s=period_s, heartbeat_timeout_s=10.0,
+                            pdo_timeout_s=10.0, max_missed_cycles=0)
+    overruns = cycles = 0
+    work_s = pump_s = 0.0
+    zeros = np.zeros(2)
+    torque = np.array([0.01, -0.01])
+    try:
+        host.configure()
+        host.enable()
+        for _ in range(int(0.2 * rate_hz)):  # walk to operation enabled
+            host.poll()
+            host.command(zeros, zeros, zeros, zeros, zeros, host_torque_nm=zeros)
+            sim.pump()
+            host.poll(wait_s=0.9 * period_s)
+        host.latencies_s.clear()
+        missed_before, syncs_before = host.missed_cycles, host.syncs_sent
+        started = time.perf_counter()
+        for late in paced_cycles(duration_s, period_s, resync=True):
+            if late:
+                overruns += 1
+            work_started = time.perf_counter()
+            host.poll()
+            host.command(zeros, zeros, zeros, zeros, zeros, host_torque_nm=torque)
+            pump_started = time.perf_counter()
+            sim.pump()  # pumped: the drives answer now (threaded: nothing to do)
+            pump_s += time.perf_counter() - pump_started
+            host.poll(wait_s=0.9 * period_s)
+            work_s += time.perf_counter() - work_started
+            cycles += 1
+        elapsed = time.perf_counter() - started
+        p50, p99, p_max = host.latency_percentiles_s(50, 99, 100)
+        syncs = host.syncs_sent - syncs_before
+        missed = host.missed_cycles - missed_before
+    finally:
+        host.shutdown()
+        host.close()
+        sim.stop()
+    return {
+        "rate_hz": rate_hz,
+        "sync_rate_hz": syncs / elapsed,
+        "missed_cycles": float(missed),
+        "missed_percent": 100.0 * missed / max(syncs, 1),
+        "overruns": float(overruns),
+        "latency_p50_us": p50 * 1e6,
+        "latency_p99_us": p99 * 1e6,
+        "latency_max_us": p_max * 1e6,
+        "cycle_work_us": 1e6 * work_s / max(cycles, 1),
+        "of_which_sim_drives_us": 1e6 * pump_s / max(cycles, 1),
+        "faults": 0.0 if host.fault is None else 1.0,
+        "drives_enabled": float(sum(st.state == cia402.OPERATION_ENABLED
+                                    for st in host.status)),
     }
 
 
@@ -283,6 +359,10 @@ def main() -> None:
     recovery = bench_netft_recovery()
     hil_loop = bench_hil_loop(duration)
     hil_jump = bench_hil_jump()
+    cia = bench_cia402(duration, 1000.0)
+    cia_threaded = bench_cia402(duration, 1000.0, threaded=True)
+    rates = (2000.0, 3000.0, 4000.0, 6000.0, 8000.0)
+    sweep = [bench_cia402(min(duration, 3.0), rate) for rate in rates]
     print(f"{'two MIT drives, virtual bus, 1 kHz':<44}{'pumped':>12}{'threaded':>12}")
     for key, value in pumped.items():
         print(f"  {key:<42}{value:>12.1f}{threaded[key]:>12.1f}")
@@ -298,6 +378,21 @@ def main() -> None:
     print(f"{'HIL stand (knee-extensor plan, lockstep jump)':<44}{'value':>12}")
     for key, value in {**hil_jump, **hil_loop}.items():
         print(f"  {key:<42}{value:>12.4g}")
+    print(f"{'two CiA 402 drives (canopen, virtual bus), 1 kHz':<44}{'pumped':>12}"
+          f"{'threaded':>12}")
+    for key, value in cia.items():
+        print(f"  {key:<42}{value:>12.1f}{cia_threaded[key]:>12.1f}")
+    print(f"{'CiA 402 rate sweep (pumped)':<30}{'rate Hz':>10}{'SYNC Hz':>10}{'missed %':>10}"
+          f"{'p50 us':>10}{'p99 us':>10}")
+    sustained = 1000.0 if cia["sync_rate_hz"] >= 950.0 and cia["missed_percent"] <= 1.0 else 0.0
+    for figures in sweep:
+        print(f"{'':<30}{figures['rate_hz']:>10.0f}{figures['sync_rate_hz']:>10.0f}"
+              f"{figures['missed_percent']:>10.1f}{figures['latency_p50_us']:>10.0f}"
+              f"{figures['latency_p99_us']:>10.0f}")
+        if (figures["sync_rate_hz"] >= 0.95 * figures["rate_hz"]
+                and figures["missed_percent"] <= 1.0):
+            sustained = max(sustained, figures["rate_hz"])
+    print(f"  {'highest rate sustained (Hz; thesis: 4000)':<42}{sustained:>12.0f}")
 
 
 if __name__ == "__main__":

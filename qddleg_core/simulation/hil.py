@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from qddleg_core.actuator import TorqueSpeedEnvelope
-from qddleg_core.devices import hardware_backend
+from qddleg_core.devices import can_driver, hardware_backend
 from qddleg_core.devices.fake_netft import FakeNetFt, FakeNetFtConfig
 from qddleg_core.devices.plant import DriveMounting, SimulatedDrive
 from qddleg_core.leg import LegDescription
@@ -248,12 +248,15 @@ def create_backend(
             fake.stop()
         stand.close()
         raise
-    assert backend.simulator is not None
+    motors, simulator = backend.motors, backend.simulator
+    # MIT drives only so far (create_backend refuses cia402 without simulated rotors)
+    assert isinstance(motors, can_driver.MotorBus)
+    assert isinstance(simulator, can_driver.SimulatedMotorBus)
     rpy = [float(v) for v in p.get("netft_rpy_rad", [0.0, 0.0, 0.0])]
     plant = HilPlant(
         stand,
-        backend.motors.joints,
-        [backend.simulator.drives[joint.can_id] for joint in backend.motors.joints],
+        motors.joints,
+        [simulator.drives[joint.can_id] for joint in motors.joints],
         envelopes=(leg.hip_actuator.envelope, leg.knee_actuator.envelope),
         simulates_time=lockstep,
         netft=fake,
