@@ -250,3 +250,29 @@ def test_a_host_that_pauses_does_not_make_the_drives_look_silent(rig) -> None:
     assert host.fault is None
     run(host, 0.05, ([0, 0], [0, 0], [0, 0], [0, 0], [0, 0]))
     assert host.fault is None
+
+
+def test_the_motor_bus_owns_its_bus_as_a_context_manager_and_closes_it_once():
+    """Leaving the block sends exit motor mode to every drive (seen on the bus by another
+    node) and shuts the bus down; close() again does nothing."""
+    channel = f"test_can_driver_ctx_{time.monotonic_ns()}"
+    ranges = PRESETS["thesis_bldc"]
+    joints = [cd.JointMotorConfig("hip", 1, ranges, 1.0, 0.0, GR),
+              cd.JointMotorConfig("knee", 2, ranges, 1.0, 0.0, GR)]
+    observer = can.Bus(interface="virtual", channel=channel)
+    bus = cd.open_bus("virtual", channel)
+    shutdowns = []
+    original = bus.shutdown
+    bus.shutdown = lambda: (shutdowns.append(1), original())[1]  # type: ignore[method-assign]
+    try:
+        with cd.MotorBus(bus, joints) as motors:
+            assert not motors.enabled
+        frames = []
+        while (message := observer.recv(timeout=0.2)) is not None:
+            frames.append((message.arbitration_id, bytes(message.data)))
+        assert (1, mit.EXIT_MOTOR_MODE) in frames and (2, mit.EXIT_MOTOR_MODE) in frames
+        assert shutdowns == [1]
+        motors.close()
+        assert shutdowns == [1]  # closed once
+    finally:
+        observer.shutdown()

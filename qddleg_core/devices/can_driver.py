@@ -222,8 +222,21 @@ class MotorBus:
         self.enabled = False
 
     def close(self) -> None:
-        """Release the bus."""
+        """Release the bus (once: a second call does nothing). The MotorBus owns its bus."""
+        if getattr(self, "_closed", False):
+            return
+        self._closed = True
         self.bus.shutdown()
+
+    def __enter__(self) -> MotorBus:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        """Exit motor mode on every drive, then release the bus."""
+        try:
+            self.shutdown()
+        finally:
+            self.close()
 
     def reset_fault(self) -> None:
         """Clear a latched fault and re-enter motor mode (drives must answer again in time)."""
