@@ -62,6 +62,87 @@ def stop_if_launcher_died(parent_pid: int | None) -> bool:
     return True
 
 
+SHARED_MEMORY_PORT_PREFIX = "/dev/shm/fastrtps_port"
+"""Fast DDS's shared-memory port segments; a process listens on ``<prefix><port>`` in its
+``dds.shm.<port>`` threads."""
+
+MIDDLEWARE_DEAF_EXIT_CODE = 75
+"""A node whose own shared-memory listening port was re-created under it exits with this code
+(EX_TEMPFAIL): it would receive nothing again, and ``qddleg bringup`` starts it anew."""
+
+
+def orphaned_shared_memory_ports(pid: int | str = "self") -> list[int]:
+    """Shared-memory ports this process listens on whose segment is mapped only as deleted.
+
+    Measured with Fast DDS 2.14 under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``: a node
+    restarted at once after a SIGKILL takes its predecessor's participant id and ports, and
+    in about 1 restart in 10 another process re-created the port segment after the new node had
+    opened it; the node then listened on the unlinked segment and received nothing -- no
+    sample, no service request -- for as long as it ran, while its own publications went out.
+    """
+    listening: set[int] = set()
+    task_dir = f"/proc/{pid}/task"
+    try:
+        tasks = os.listdir(task_dir)
+    except OSError:
+        return []
+    for task in tasks:
+        try:
+            with open(f"{task_dir}/{task}/comm") as handle:
+                name = handle.read().strip()
+        except OSError:
+            continue
+        match = re.fullmatch(r"dds\.shm\.(\d+)", name)
+        if match:
+            listening.add(int(match.group(1)))
+    if not listening:
+        return []
+    live: set[int] = set()
+    deleted: set[int] = set()
+    try:
+        with open(f"/proc/{pid}/maps") as handle:
+            lines = [line for line in handle if SHARED_MEMORY_PORT_PREFIX in line]
+    except OSError:
+        return []
+    for line in lines:
+        rest = line[line.index(SHARED_MEMORY_PORT_PREFIX) + len(SHARED_MEMORY_PORT_PREFIX):]
+        digits = re.match(r"\d+", rest)
+        if digits is None:
+            continue
+        port = int(digits.group(0))
+        (deleted if rest.rstrip().endswith("(deleted)") else live).add(port)
+    return sorted(port for port in listening if port in deleted and port not in live)
+
+
+class _DeafPortWatch:
+    """Housekeeping: end the node (exit code :data:`MIDDLEWARE_DEAF_EXIT_CODE`) once its own
+    shared-memory port has been orphaned (:func:`orphaned_shared_memory_ports`); checked every
+    second for the first minute, then every 10 s."""
+
+    def __init__(self) -> None:
+        self.started_s = time.monotonic()
+        self.next_check_s = self.started_s + 1.0
+        self.orphaned: list[int] = []
+
+    def check(self, logger: Any) -> bool:
+        now = time.monotonic()
+        if self.orphaned or now < self.next_check_s:
+            return False
+        self.next_check_s = now + (1.0 if now - self.started_s < 60.0 else 10.0)
+        self.orphaned = orphaned_shared_memory_ports()
+        if not self.orphaned:
+            return False
+        import signal
+
+        logger.error(
+            f"the middleware's shared-memory port(s) {self.orphaned} of this node were "
+            "re-created by another process: it receives nothing any more; exiting with code "
+            f"{MIDDLEWARE_DEAF_EXIT_CODE} to be started anew"
+        )
+        os.kill(os.getpid(), signal.SIGTERM)
+        return True
+
+
 STACK_DUMP_SIGNAL_NAME = "SIGUSR2"
 """``kill -USR2 <pid>`` makes a running node print every thread's Python stack to stderr and
 go on (``faulthandler``): how a node that does not stop, or stops answering, is diagnosed."""
@@ -392,16 +473,20 @@ def run_node(
     node = None
     executor = None
     code = 0
+    deaf_watch = _DeafPortWatch()
     try:
         node = node_factory()
         # A periodic housekeeping timer: a node waiting only on subscriptions sometimes misses
         # SIGTERM with these wheels (a timer wakes the wait set so shutdown is seen), and it
         # stops the node when its launcher has died. On the steady clock: with use_sim_time a
         # node's own clock stands still until a bridge publishes /clock.
-        node.create_timer(
-            0.2, lambda: stop_if_launcher_died(parent_pid),
-            clock=Clock(clock_type=ClockType.STEADY_TIME),
-        )
+        logger = node.get_logger()
+
+        def housekeeping() -> None:
+            if not stop_if_launcher_died(parent_pid):
+                deaf_watch.check(logger)
+
+        node.create_timer(0.2, housekeeping, clock=Clock(clock_type=ClockType.STEADY_TIME))
         executor = executor_factory() if executor_factory else SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok():
@@ -447,6 +532,8 @@ def run_node(
         rclpy.try_shutdown()
         watchdog.cancel()
         del executor  # destroyed here, after its nodes, not in arbitrary order at frame exit
+        if deaf_watch.orphaned and code == 0:
+            code = MIDDLEWARE_DEAF_EXIT_CODE
         if exit_process:
             _end_process(code)
     return code

@@ -159,3 +159,95 @@ def test_a_node_whose_launcher_died_sends_itself_one_sigterm() -> None:
     )
     completed = subprocess.run([sys.executable, "-c", script], timeout=30)
     assert completed.returncode == 42
+
+
+_ORPHAN_CHILD = r"""
+import ctypes, mmap, os, sys, threading, time
+port, phase_file = int(sys.argv[1]), sys.argv[2]
+path = f"/dev/shm/fastrtps_port{port}"
+ready = threading.Event()
+
+def listener():
+    # named as Fast DDS names its shared-memory listener threads
+    ctypes.CDLL(None).prctl(15, f"dds.shm.{port}".encode(), 0, 0, 0)  # PR_SET_NAME
+    ready.set()
+    time.sleep(60)
+
+threading.Thread(target=listener, daemon=True).start()
+ready.wait()
+with open(path, "wb") as handle:
+    handle.truncate(4096)
+fd = os.open(path, os.O_RDWR)
+segment = mmap.mmap(fd, 4096)  # the listener's mapping
+open(phase_file, "w").write("mapped")
+while open(phase_file).read() != "recreate":
+    time.sleep(0.01)
+os.unlink(path)  # another process re-creates the segment: ours is now the deleted one
+with open(path, "wb") as handle:
+    handle.truncate(4096)
+open(phase_file, "w").write("orphaned")
+time.sleep(60)
+"""
+
+
+def test_an_orphaned_shared_memory_port_is_found_in_proc(tmp_path):
+    """The check reads /proc as it is: a process with a dds.shm.<port> thread whose segment of
+    that port is mapped only as deleted (the restarted controller that received nothing)."""
+    import os
+    import subprocess
+    import sys
+
+    from qddleg_ros.node_support import orphaned_shared_memory_ports
+
+    port = 40000 + os.getpid() % 20000
+    phase = tmp_path / "phase"
+    phase.write_text("")
+    child = subprocess.Popen([sys.executable, "-c", _ORPHAN_CHILD, str(port), str(phase)])
+    try:
+        deadline = time.monotonic() + 10.0
+        while phase.read_text() != "mapped" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert orphaned_shared_memory_ports(child.pid) == []  # mapped and live: fine
+        phase.write_text("recreate")
+        while phase.read_text() != "orphaned" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert orphaned_shared_memory_ports(child.pid) == [port]
+        assert orphaned_shared_memory_ports() == []  # this process: no such port
+    finally:
+        child.kill()
+        child.wait()
+        with __import__("contextlib").suppress(FileNotFoundError):
+            os.unlink(f"/dev/shm/fastrtps_port{port}")
+
+
+def test_bringup_starts_a_node_anew_that_exited_deaf(tmp_path, monkeypatch):
+    """A node exiting MIDDLEWARE_DEAF_EXIT_CODE is started again and not reported as exited;
+    any other exit is reported."""
+    import sys
+
+    from qddleg_ros.node_support import MIDDLEWARE_DEAF_EXIT_CODE
+    from qddleg_ros.tools import bringup
+
+    marker = tmp_path / "starts"
+    script = (
+        "import pathlib, sys, time\n"
+        f"p = pathlib.Path({str(marker)!r}); n = len(p.read_text()) if p.exists() else 0\n"
+        "p.write_text('x' * (n + 1))\n"
+        f"sys.exit({MIDDLEWARE_DEAF_EXIT_CODE}) if n == 0 else (time.sleep(0.5), sys.exit(3))\n"
+    )
+    monkeypatch.setattr(bringup.NodeSpec, "argv", lambda self: [sys.executable, "-c", script])
+    processes = bringup.ProcessSet([bringup.NodeSpec("controller", "controller", None)],
+                                   echo=None)
+    processes.start()
+    try:
+        deadline = time.monotonic() + 20.0
+        seen: dict[str, int] = {}
+        while not seen and time.monotonic() < deadline:
+            seen = processes.exited()
+            time.sleep(0.05)
+        assert seen == {"controller": 3}  # the second start's own exit, reported
+        assert marker.read_text() == "xx"  # started twice
+        assert processes.respawns == {"controller": 1}
+        assert any("started anew" in line for line in processes.lines)
+    finally:
+        processes.stop()

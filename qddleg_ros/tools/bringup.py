@@ -32,6 +32,7 @@ from typing import IO, Any
 
 from qddleg_core.leg import config_path
 from qddleg_ros.node_support import (
+    MIDDLEWARE_DEAF_EXIT_CODE,
     PARENT_PID_ENVIRONMENT,
     apply_local_ros_environment,
     resolve_params_file,
@@ -165,6 +166,7 @@ class ProcessSet:
         self.lines: list[str] = []
         self.all_pids: list[int] = []
         self.killed: set[str] = set()
+        self.respawns: dict[str, int] = {}
         """Every process started, restarts included (all must be gone after :meth:`stop`)."""
 
     def start(self) -> None:
@@ -228,8 +230,32 @@ class ProcessSet:
                     self._log.write(line + "\n")
                     self._log.flush()
 
+    MAX_DEAF_RESPAWNS = 5
+    """A node that exits with ``MIDDLEWARE_DEAF_EXIT_CODE`` (its middleware port was orphaned:
+    node_support.orphaned_shared_memory_ports) is started anew, at most this often."""
+
+    def _respawn_deaf(self) -> None:
+        for name, process in list(self.processes.items()):
+            if (process.poll() == MIDDLEWARE_DEAF_EXIT_CODE and name not in self.killed
+                    and self.respawns.get(name, 0) < self.MAX_DEAF_RESPAWNS):
+                self.respawns[name] = self.respawns.get(name, 0) + 1
+                line = (f"[bringup] {name} exited {MIDDLEWARE_DEAF_EXIT_CODE} (its middleware "
+                        f"port was orphaned): started anew ({self.respawns[name]})")
+                with self._lock:
+                    self.lines.append(line)
+                    if self.echo is not None:
+                        self.echo(line)
+                    if self._log is not None:
+                        self._log.write(line + "\n")
+                        self._log.flush()
+                self._launch(next(spec for spec in self.specs if spec.name == name))
+
     def exited(self) -> dict[str, int]:
-        """Nodes that have exited unexpectedly (not by :meth:`kill`), with their return codes."""
+        """Nodes that have exited unexpectedly (not by :meth:`kill`), with their return codes.
+
+        A node that exited with ``MIDDLEWARE_DEAF_EXIT_CODE`` is started anew first (up to
+        :attr:`MAX_DEAF_RESPAWNS` times) and is not reported."""
+        self._respawn_deaf()
         return {
             name: p.returncode
             for name, p in self.processes.items()
