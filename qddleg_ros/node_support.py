@@ -75,10 +75,11 @@ def orphaned_shared_memory_ports(pid: int | str = "self") -> list[int]:
     """Shared-memory ports this process listens on whose segment is mapped only as deleted.
 
     Measured with Fast DDS 2.14 under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``: a node
-    restarted at once after a SIGKILL takes its predecessor's participant id and ports, and
-    in about 1 restart in 10 another process re-created the port segment after the new node had
-    opened it; the node then listened on the unlinked segment and received nothing -- no
-    sample, no service request -- for as long as it ran, while its own publications went out.
+    restarted at once after a SIGKILL takes its predecessor's participant id and ports, and in
+    3 of 36 restarts (4 of 21 with the middleware threads raised at start-up) another process
+    re-created the port segment after the new node had opened it; the node then listened on
+    the unlinked segment and received nothing -- no sample, no service request -- for as long
+    as it ran, while its own publications went out.
     """
     listening: set[int] = set()
     task_dir = f"/proc/{pid}/task"
