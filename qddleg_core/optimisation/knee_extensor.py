@@ -49,6 +49,7 @@ from qddleg_core import GRAVITY_M_S2, bezier
 from qddleg_core.errors import ConfigError
 from qddleg_core.kinematics import foot_jacobian, knee_extensor_pose
 from qddleg_core.optimisation._plan import plan_from_solution
+from qddleg_core.optimisation._reduced_sqp import ReducedSqp
 from qddleg_core.optimisation._warm_start import (
     MONOTONE_TOLERANCE_M,
     WARM_START_LIMIT_RATIO,
@@ -83,14 +84,17 @@ DENSE_TORQUE_POINTS_PER_INTERVAL = 3
 Bezier z and F_z and the knee-extensor geometry); with 3 the worst dense excess at N = 50 drops
 from 0.08 % to below 1e-4 of tau_max (docs/optimiser.md)."""
 
-SOLVERS: tuple[str, ...] = ("ipopt", "fast")
+SOLVERS: tuple[str, ...] = ("ipopt", "fast", "sqp")
 """Solver choices, both IPOPT on the same NLP: ``ipopt`` (the default and the reference the
 tests compare against) warm-starts with IPOPT's monotone barrier update, ``fast`` with the
 adaptive one (:data:`FAST_WARM_OPTIONS`). Cold solves are the reference's in both (the adaptive
 update was slower cold and ended at other node-discretisation optima); a failed fast warm solve
 falls back to them (``extras["fallback"]``). ``fast`` is not the default: interleaved over the
 thesis grid it needs 6 instead of 9 iterations but only 4-18 % less CPU (9.2 vs 9.6 and 7.9
-vs 9.6 ms median in two runs, docs/optimiser.md)."""
+vs 9.6 ms median in two runs, docs/optimiser.md). ``sqp`` warm-starts a full-step SQP (exact
+Hessian, daqp QP) on the reduced 6-variable NLP (:mod:`._reduced_sqp`); its cold solves and its
+target-apex solves are the reference IPOPT's, and a failed SQP run falls back to the reference
+IPOPT warm solve (``extras["fallback"]``)."""
 
 FAST_WARM_OPTIONS: dict[str, Any] = {"ipopt.mu_strategy": "adaptive"}
 """IPOPT options of the ``fast`` warm solve on top of the reference warm ones."""
@@ -566,6 +570,9 @@ class KneeExtensorOptimiser:
         }
         self._problem, self._common_options = problem, common
         self._solver_cold, self._solver_warm = self._make_solvers(self.solver)
+        self._sqp: ReducedSqp | None = ReducedSqp(self) if self.solver == "sqp" else None
+        # The reduced multipliers of the last SQP solution (its full x, lam_x, lam_g).
+        self._sqp_multipliers: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._trajectory = ca.Function("trajectory", [x], [z, zd, fz, tau_hip, tau_knee, h_max])
         self._h_max = ca.Function("h_max", [x], [h_max])
         self._joule_heat = ca.Function("joule_heat", [x], [joule_heat])
@@ -684,6 +691,7 @@ class KneeExtensorOptimiser:
         """Forget the previous solution (the next solve starts cold)."""
         self._previous = None
         self._previous_target = None
+        self._sqp_multipliers = None
 
     def solve(
         self,
@@ -734,6 +742,13 @@ class KneeExtensorOptimiser:
         cold_checked, fallback, start_index = False, False, -1
         if warm is None:
             outcome, iterations, start_index = self._solve_cold(params)
+        elif self._sqp is not None:
+            outcome = self._run_sqp(self._sqp, warm, params)
+            iterations = outcome.iterations
+            if not outcome.success:  # the reference IPOPT warm solve (primal start)
+                fallback = True
+                outcome = self._run(self._solver_warm, warm.x, params, {})
+                iterations += outcome.iterations
         else:
             outcome = self._run(self._solver_warm, warm.x, params, warm.multipliers())
             iterations = outcome.iterations
@@ -748,8 +763,13 @@ class KneeExtensorOptimiser:
                     outcome, start_index = cold, cold_index
         elapsed = time.perf_counter() - start
         if outcome.success:  # a failure keeps the previous success, and is never a start
+            full = outcome.lam_x.size == self.variable_count  # else the SQP's reduced ones
             self._previous = WarmStart(
-                outcome.x, outcome.lam_x, outcome.lam_g, (tau, omega), outcome.h_max_m
+                outcome.x,
+                outcome.lam_x if full else None,
+                outcome.lam_g if full else None,
+                (tau, omega),
+                outcome.h_max_m,
             )
         return self._plan_from_solution(
             outcome.x,
@@ -932,6 +952,34 @@ class KneeExtensorOptimiser:
             iterations=int(stats.get("iter_count", 0)),
             h_max_m=h_max,
             warm=solver is self._solver_warm,
+        )
+
+    def _run_sqp(self, sqp: ReducedSqp, warm: WarmStart, params: np.ndarray) -> SolveOutcome:
+        """One SQP run on the reduced NLP from ``warm`` (with the SQP's multipliers when
+        ``warm`` is its last solution); the outcome's ``x`` is the full decision vector (joints
+        by the closed-form inverse kinematics), its multipliers the reduced ones."""
+        lam_x = lam_g = None
+        if self._sqp_multipliers is not None and warm.is_solution(self._sqp_multipliers[0]):
+            lam_x, lam_g = self._sqp_multipliers[1], self._sqp_multipliers[2]
+        result = sqp.solve(sqp.to_scaled(warm.x), params, lam_x, lam_g)
+        x = np.zeros(self.variable_count)
+        x[:6] = result.y * sqp.scale
+        q, qd = sqp.joints(result.y, self.config.link_length_m)
+        x[self._q_slice()] = q.reshape(-1)
+        x[self._qd_slice()] = qd.reshape(-1)
+        h_max = math.nan
+        if result.success:
+            h_max = float(np.asarray(sqp.nodes(result.y)[4]).reshape(-1)[0])
+            self._sqp_multipliers = (x, result.lam_x, result.lam_g)
+        return SolveOutcome(
+            x=x,
+            lam_x=result.lam_x,
+            lam_g=result.lam_g,
+            success=result.success,
+            status=result.status,
+            iterations=result.iterations,
+            h_max_m=h_max,
+            warm=True,
         )
 
     def _plan_from_solution(
