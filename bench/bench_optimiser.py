@@ -3,11 +3,12 @@
 Side by side, on the same NLP (N = 50 unless --nodes):
 
 * ``solvers`` (issue 13): the reference IPOPT (``solver="ipopt"``, today's built-once warm
-  solve) and the fast solver (``solver="fast"``), warm along the serpentine grid and cold at
-  every point (three deterministic starts each), interleaved point by point and repeated
-  (``--repeats``) so both see the same machine load; CPU and wall medians / p95; the largest
-  |h_max(fast) - h_max(ipopt)|; the detailed leg warm (IPOPT) along a row of the grid; the
-  10 x 10 sweep (``run_sweep``, 2 processes) wall time;
+  solve), the fast solver (``solver="fast"``) and the reduced-NLP SQP (``solver="sqp"``),
+  warm along the serpentine grid and cold at every point (three deterministic starts each),
+  interleaved point by point and repeated (``--repeats``) so all see the same machine load;
+  CPU and wall medians / p95; the largest |h_max(fast or sqp) - h_max(ipopt)|; the detailed
+  leg warm (IPOPT) along a row of the grid; the 10 x 10 sweep (``run_sweep``, 2 processes)
+  wall time;
 * ``built-once warm``: one KneeExtensorOptimiser, each solve warm-started from the previous
   (grid visited in serpentine order, so neighbours follow each other; the row-major order,
   which jumps from omega 37 back to 23 at every new torque, is reported too);
@@ -125,12 +126,14 @@ def _percentiles_ms(values_s: list[float]) -> str:
 def bench_solvers(config: KneeExtensorConfig, repeats: int) -> None:
     """The reference and the fast solver side by side (interleaved), plus the detailed leg and
     the sweep; prints the table."""
-    solvers = {name: KneeExtensorOptimiser(config, solver=name) for name in ("ipopt", "fast")}
+    solvers = {
+        name: KneeExtensorOptimiser(config, solver=name) for name in ("ipopt", "fast", "sqp")
+    }
     wall: dict[str, list[float]] = {f"{n} {m}": [] for n in solvers for m in ("warm", "cold")}
     cpu: dict[str, list[float]] = {key: [] for key in wall}
     iterations: dict[str, list[int]] = {key: [] for key in wall}
     heights: dict[str, dict[tuple[float, float], float]] = {key: {} for key in wall}
-    fallbacks = 0
+    fallbacks = {name: 0 for name in solvers}
     for _ in range(repeats):
         for optimiser in solvers.values():
             optimiser.reset()
@@ -140,17 +143,17 @@ def bench_solvers(config: KneeExtensorConfig, repeats: int) -> None:
                 for name, optimiser in solvers.items():
                     key = f"{name} {mode}"
                     if mode == "cold":
-                        previous = optimiser._previous
+                        previous = (optimiser._previous, optimiser._sqp_multipliers)
                         optimiser.reset()
                     start_cpu = time.process_time()
                     plan = optimiser.solve(*point)
                     cpu[key].append(time.process_time() - start_cpu)
-                    if mode == "cold":
-                        optimiser._previous = previous  # keep the warm chain going
+                    if mode == "cold":  # keep the warm chain going
+                        optimiser._previous, optimiser._sqp_multipliers = previous
                     wall[key].append(plan.solve_time_s)
                     iterations[key].append(plan.iterations)
                     heights[key][point] = plan.h_max_m
-                    fallbacks += int(plan.extras.get("fallback", 0.0))
+                    fallbacks[name] += int(plan.extras.get("fallback", 0.0))
     print(
         f"\nsolvers side by side, {repeats} x 100 solves each, interleaved; load average "
         f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
@@ -161,11 +164,12 @@ def bench_solvers(config: KneeExtensorConfig, repeats: int) -> None:
             f"  {key:<28}{_percentiles_ms(wall[key]):<30}{_percentiles_ms(cpu[key]):<30}"
             f"{np.median(iterations[key]):.0f}"
         )
-    for mode in ("warm", "cold"):
-        fast, reference = heights[f"fast {mode}"], heights[f"ipopt {mode}"]
-        diff = max(abs(fast[p] - reference[p]) for p in grid(True))
-        print(f"  max |h_max(fast) - h_max(ipopt)| {mode}: {diff:.2e} m")
-    print(f"  fast-solver fallbacks to IPOPT: {fallbacks}")
+    for name in ("fast", "sqp"):
+        for mode in ("warm", "cold"):
+            other, reference = heights[f"{name} {mode}"], heights[f"ipopt {mode}"]
+            diff = max(abs(other[p] - reference[p]) for p in grid(True))
+            print(f"  max |h_max({name}) - h_max(ipopt)| {mode}: {diff:.2e} m")
+        print(f"  {name}-solver fallbacks to IPOPT: {fallbacks[name]}")
 
     from qddleg_core.leg import load_leg_description
     from qddleg_core.optimisation.detailed_leg import DetailedLegOptimiser

@@ -402,7 +402,8 @@ class KneeExtensorOptimiser:
 
     Args:
         config: Validated model, limits and solver settings.
-        solver: ``"ipopt"`` (default, the reference) or ``"fast"``, see :data:`SOLVERS`.
+        solver: ``"ipopt"`` (default, the reference), ``"fast"`` or ``"sqp"`` (experimental:
+            warm solves by an SQP on the reduced 6-variable NLP), see :data:`SOLVERS`.
         dense_torque_bound: Also enforce the knee-torque bound at
             :data:`DENSE_TORQUE_POINTS_PER_INTERVAL` points between every two nodes (off by
             default: it makes solves 3-5 x slower, see ``docs/optimiser.md``).
@@ -720,7 +721,8 @@ class KneeExtensorOptimiser:
             came from a warm start, ``extras["cold_checked"]`` 1 if a cold solve checked it,
             ``extras["start"]`` the index into ``COLD_START_NAMES`` of the cold start that won
             (-1: the warm start), ``extras["fallback"]`` 1 if the fast warm solve failed and the
-            reference IPOPT (cold) was run.
+            reference IPOPT (cold) was run, or the SQP run failed and the reference IPOPT warm
+            solve was run.
 
         Raises:
             ConfigError: invalid limits (not finite/positive, or unable to lift the weight), or
