@@ -115,3 +115,18 @@ def test_a_failing_sqp_falls_back_to_ipopt(
     monkeypatch.undo()
     again = sqp.solve(9.7, 37.0)
     assert again.success and again.extras["fallback"] == 0.0
+
+
+def test_target_apex_solves_with_sqp_are_the_reference_ipopts(config: KneeExtensorConfig) -> None:
+    """Target solves are delegated to the reference IPOPT (the maximum-height solve before them
+    may be an SQP one)."""
+    sqp = KneeExtensorOptimiser(config, solver="sqp")
+    reference = KneeExtensorOptimiser(config)
+    for tau, omega, target in ((9.7, 37.0, 0.6), (9.3, 37.0, 0.6), (9.3, 35.0, 0.7)):
+        got = sqp.solve(tau, omega, target_apex_m=target)
+        expected = reference.solve(tau, omega, target_apex_m=target)
+        assert got.success and expected.success
+        assert got.h_max_m == pytest.approx(target, abs=1e-6)
+        assert got.extras["joule_heat_proxy_nm2s"] == pytest.approx(
+            expected.extras["joule_heat_proxy_nm2s"], rel=1e-6
+        )
