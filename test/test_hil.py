@@ -2,8 +2,9 @@
 
 Unit tests of the plant seam (a drive's own torque reaches its joint through the gear ratio,
 the replies report the joint through the gear, no energy is created, the simulated Net F/T
-streams the ground force through the mounting transform, the rail encoder), and one
-``qddleg jump --stand hil`` end to end against the same plan on the sim stand.
+streams the ground force through the mounting transform, the rail encoder), the same seam
+with CiA 402 drives, and ``qddleg jump --stand hil`` end to end against the same plan on the
+sim stand, with MIT and with CiA 402 drives.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import pytest
 from conftest import REPO, ros_env
 
 from qddleg_core.backend import ActuatorSetpoint
+from qddleg_core.devices import cia402
 from qddleg_core.devices.hardware_backend import (
     ground_reaction,
     rotation_rpy,
@@ -94,6 +96,49 @@ def test_drive_torque_reaches_the_joint_through_the_gear(hil, direction) -> None
         assert drive.command.kp == pytest.approx(30.0 / joint.gear_ratio**2, rel=2e-3)
         assert drive.theta_rad == pytest.approx(joint.motor_position(float(start_q[i])),
                                                 abs=1e-9)
+
+
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_cia402_drive_torque_reaches_the_joint_through_the_gear(hil, direction) -> None:
+    """CiA 402 drives without a rotor (cyclic synchronous torque): the plant applies
+    ``d GR torque_nm()`` of each drive -- the target torque it took at the last SYNC."""
+    backend = hil(drive_families=["cia402", "cia402"], motor_directions=[direction, direction],
+                  netft_enabled=False)
+    plant = backend.plant
+    drives = plant.drives
+    assert all(not drive.rotor for drive in drives)
+    assert [drive.node_id for drive in drives] == [j.node_id for j in backend.motors.joints]
+    hold = hold_stand()
+    setpoint = ActuatorSetpoint(hold.position_rad, hold.velocity_rad_s, hold.kp_nm_per_rad,
+                                hold.kd_nm_s_per_rad, np.array([0.05, 0.2]))
+    for _ in range(30):  # NMT, state machine walked one transition per cycle
+        backend.advance(0.001, setpoint)
+    assert all(drive.state == "OPERATION ENABLED" for drive in drives)
+    assert backend.motors.fault is None
+    start_q = plant.stand.joint_positions_velocities()[0][1:]
+    plant.advance(plant.stand.dt_s)  # one physics step under the torque the drives hold now
+    for i, joint in enumerate(backend.motors.joints):
+        drive = drives[i]
+        expected = direction * joint.gear_ratio * drive.torque_nm()
+        assert abs(expected) > 0.01
+        assert plant.drive_torque_nm[i] == pytest.approx(expected, rel=1e-12)
+        assert plant.applied_torque_nm[i] == pytest.approx(expected, rel=1e-12)
+        assert plant.stand.applied_torque_nm[i] == pytest.approx(expected, rel=1e-12)
+        # the drive's torque is its target torque (per mille of 0x6076), as the host sent it
+        assert drive.torque_nm() == pytest.approx(
+            drive.values[cia402.TARGET_TORQUE] * drive.rated_torque_nm / 1000.0, rel=1e-12)
+        # the state through the mounting (zero offset in counts, gear, direction), and the
+        # drive's own step leaves it to the plant
+        theta = joint.motor_position(float(start_q[i]))
+        assert drive.theta_rad == pytest.approx(theta, abs=1e-9)
+        drive.step(0.01)
+        assert drive.theta_rad == theta
+    # the replies report the simulated joints through the drive's counts
+    backend.advance(0.001, setpoint)
+    state, _ = backend.read()
+    position = plant.stand.joint_positions_velocities()[0]
+    counts = backend.motors.joints[0].rad_per_count
+    assert state.position[1:] == pytest.approx(position[1:], abs=0.002 + 2 * counts)
 
 
 @pytest.mark.parametrize("direction", [1.0, -1.0])
@@ -203,12 +248,18 @@ def run_jump(out: Path, *options: str) -> dict:
     return json.loads(summary_path.read_text())
 
 
+@pytest.fixture(scope="module")
+def mit_hil_jump(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """``qddleg jump --stand hil`` (MIT drives), run once for the module's end-to-end tests."""
+    return run_jump(tmp_path_factory.mktemp("hil_mit"), "--stand", "hil")
+
+
 @pytest.mark.ros
 @pytest.mark.slow
-def test_hil_jump_matches_the_sim_stand(tmp_path: Path) -> None:
+def test_hil_jump_matches_the_sim_stand(tmp_path: Path, mit_hil_jump: dict) -> None:
     """``qddleg jump --stand hil`` (lockstep: deterministic on the loaded 2-core CI machine)
     jumps, lands and stands, the apex within 5 % of the same plan on the sim stand."""
-    hil_summary = run_jump(tmp_path / "hil", "--stand", "hil")
+    hil_summary = mit_hil_jump
     sim_summary = run_jump(tmp_path / "sim")
     assert hil_summary["predicted"]["apex_m"] == pytest.approx(
         sim_summary["predicted"]["apex_m"], rel=1e-6)  # the same plan
@@ -218,3 +269,22 @@ def test_hil_jump_matches_the_sim_stand(tmp_path: Path) -> None:
     assert hil_run["apex_from_flight_time_m"] == pytest.approx(hil_run["apex_m"], rel=0.10)
     assert hil_summary["lands_and_stands"] and hil_run["limits"]["within_limits"]
     assert hil_run["final_height_m"] == pytest.approx(LEG.stand_height_m, abs=0.01)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_hil_jump_through_cia402_drives_matches_the_mit_drives(
+    tmp_path: Path, mit_hil_jump: dict
+) -> None:
+    """Issue 15: ``qddleg jump --stand hil --hil-drives cia402`` -- the bridge's CiA 402 code
+    path (CANopen master, SYNC, CST target torque) against the pybullet leg -- jumps, lands and
+    stands, the apex within 5 % of the MIT-drive path."""
+    summary = run_jump(tmp_path / "cia402", "--stand", "hil", "--hil-drives", "cia402")
+    assert summary["hil_drives"] == "cia402" and mit_hil_jump["hil_drives"] == "mit"
+    assert summary["predicted"]["apex_m"] == pytest.approx(
+        mit_hil_jump["predicted"]["apex_m"], rel=1e-6)  # the same plan
+    run, mit_run = summary["achieved"], mit_hil_jump["achieved"]
+    assert run["apex_m"] == pytest.approx(mit_run["apex_m"], rel=0.05)
+    assert run["apex_from_flight_time_m"] == pytest.approx(run["apex_m"], rel=0.10)
+    assert summary["lands_and_stands"] and run["limits"]["within_limits"]
+    assert run["final_height_m"] == pytest.approx(LEG.stand_height_m, abs=0.01)

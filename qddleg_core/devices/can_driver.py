@@ -97,6 +97,11 @@ class JointMotorConfig:
         if not (math.isfinite(self.gear_ratio) and self.gear_ratio > 0.0):
             raise ValueError(f"{self.joint}: gear ratio must be > 0, got {self.gear_ratio}")
 
+    @property
+    def drive_id(self) -> int:
+        """The drive's id on its bus: the CAN id."""
+        return self.can_id
+
     def joint_position(self, motor_rad: float) -> float:
         """Joint angle (rad) from the unwrapped motor angle."""
         return self.direction * (motor_rad - self.zero_offset_rad) / self.gear_ratio

@@ -17,8 +17,8 @@ python-can and canopen).
   (SDO server, NMT slave, heartbeat producer, EMCY producer) with the standard objects of
   ``config/elmo_gold_cia402.eds``, the state machine (:func:`next_state`), PDOs as mapped by the
   master, and a rotor (``theta_rad``, ``omega_rad_s``, :meth:`~SimulatedCia402Drive.torque_nm`,
-  :meth:`~SimulatedCia402Drive.step`: the same seam as :class:`.can_driver.SimulatedMitDrive`,
-  so a hardware-in-the-loop plant can replace the rotor).
+  :meth:`~SimulatedCia402Drive.step`: the same seam as :class:`.can_driver.SimulatedMitDrive`;
+  with ``rotor=False`` a hardware-in-the-loop plant replaces the rotor).
 * :class:`SimulatedCia402Bus` -- serves simulated drives on a (``virtual``) python-can bus
   from canopen's notifier thread; a SYNC integrates every rotor up to the present and makes
   each drive apply its RPDOs and send its TPDOs.
@@ -882,6 +882,10 @@ class SimulatedCia402Drive:
             SYNC (0: never).
         fault_after_s: Fault injection: enter FAULT with an EMCY this long after the first
             SYNC (0: never; once).
+        rotor: Integrate its own rotor (default). False: a plant (hardware-in-the-loop,
+            :mod:`qddleg_core.simulation.hil`) sets ``theta_rad`` and ``omega_rad_s`` every
+            physics step and applies :meth:`torque_nm` to its joint; :meth:`step` then leaves
+            them alone.
     """
 
     node_id: int
@@ -895,6 +899,7 @@ class SimulatedCia402Drive:
     csp_kp_nm_per_rad: float = 0.05
     csp_kd_nm_s_per_rad: float = 0.001
     load_torque_nm: float = 0.0
+    rotor: bool = True
     theta_rad: float = 0.0
     omega_rad_s: float = 0.0
     state: str = SWITCH_ON_DISABLED
@@ -943,8 +948,9 @@ class SimulatedCia402Drive:
         return min(max(tau, -limit), limit)
 
     def step(self, duration_s: float, max_step_s: float = 2e-4) -> None:
-        """Integrate the rotor for ``duration_s`` (semi-implicit Euler, sub-stepped)."""
-        if duration_s <= 0.0:
+        """Integrate the rotor for ``duration_s`` (semi-implicit Euler, sub-stepped); behind a
+        plant (``rotor=False``) the plant moves it instead."""
+        if duration_s <= 0.0 or not self.rotor:
             return
         if self.values[MODES_OF_OPERATION] == MODE_CSP and self.state == OPERATION_ENABLED:
             if self.csp_kd_nm_s_per_rad > 0.0:

@@ -8,7 +8,8 @@ Imported by :func:`qddleg_core.devices.hardware_backend.create_backend` only whe
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+import time
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -70,10 +71,13 @@ def joint_units(
 def create_drives(
     p: Mapping[str, Any], leg: LegDescription, node_ids: Sequence[int],
     directions: Sequence[float], gears: Sequence[float], zero_pose: Sequence[float],
-    interface: str, channel: str, simulate: bool,
+    interface: str, channel: str, simulate: bool, simulated_rotors: bool = True,
+    clock: Callable[[], float] | None = None,
 ) -> tuple[cia402.Cia402Bus, cia402.SimulatedCia402Bus | None]:
     """The configured :class:`~.cia402.Cia402Bus` (NMT operational, PDOs mapped) and, with
-    ``simulate_motors``, the simulated drives serving it.
+    ``simulate_motors``, the simulated drives serving it (``simulated_rotors=False``: drives
+    without a rotor of their own, moved by a hardware-in-the-loop plant). ``clock``: of the
+    host's timeouts (default the monotonic wall clock).
 
     Raises:
         ValueError: bad parameters, or drives that do not answer the set-up (the node
@@ -106,6 +110,7 @@ def create_drives(
                 coulomb_nm=float(p.get("sim_motor_coulomb_nm", 0.002)),
                 silent_after_s=silent_after[i],
                 fault_after_s=fault_after[i],
+                rotor=simulated_rotors,
             )
             drives.append(drive)  # rotor at 0 counts: the zero pose
         simulator = cia402.SimulatedCia402Bus(
@@ -129,6 +134,7 @@ def create_drives(
         max_missed_cycles=int(p.get("cia402_max_missed_cycles", 20)),
         fault_damping_kd=float(p.get("motor_fault_damping_kd", 0.5)),
         fault_damping_duration_s=float(p.get("motor_fault_damping_duration_s", 1.0)),
+        clock=clock if clock is not None else time.monotonic,
     )
     try:
         motors.configure()

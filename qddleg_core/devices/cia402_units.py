@@ -160,7 +160,26 @@ class Cia402JointUnits:
         """Whether ``joint_nm`` lies beyond the drive's torque limit."""
         return abs(joint_nm) / self.joint_nm_per_permille > self.max_torque_permille + 0.5
 
-    # motor side (the simulated drive's rotor)
+    # motor side (the simulated drive's rotor; a plant's DriveMounting, qddleg_core.devices.plant)
+    @property
+    def drive_id(self) -> int:
+        """The drive's id on its bus: the node id."""
+        return self.node_id
+
+    def motor_position(self, joint_rad: float) -> float:
+        """Motor angle (rad, the drive's frame: 0 at 0 counts) for a joint angle:
+        ``theta0 + d GR q`` with ``theta0`` the zero offset's angle."""
+        return (self.motor_rad(self.zero_offset_counts)
+                + self.direction * self.gear_ratio * joint_rad)
+
+    def motor_velocity(self, joint_rad_s: float) -> float:
+        """Motor speed (rad/s) for a joint speed: ``d GR qd``."""
+        return self.direction * self.gear_ratio * joint_rad_s
+
+    def joint_torque(self, motor_nm: float) -> float:
+        """Joint torque (N m) from a motor torque in N m (ideal gearbox): ``d GR tau``."""
+        return self.direction * self.gear_ratio * motor_nm
+
     def motor_rad(self, counts: float) -> float:
         """Motor angle (rad) of a count (no offset)."""
         return 2.0 * math.pi * counts / self.counts_per_motor_rev

@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -55,7 +55,7 @@ from qddleg_core.contact import ContactConfig, ContactDetector
 from qddleg_core.devices import can_driver
 from qddleg_core.devices.mit_protocol import load_mit_presets
 from qddleg_core.devices.netft import NetFtClient, check_calibration, read_calibration
-from qddleg_core.devices.plant import Plant, RailEncoder
+from qddleg_core.devices.plant import MountedJoint, Plant, RailEncoder, SimulatedDrive
 from qddleg_core.errors import CalibrationMismatchError, CalibrationReadError
 from qddleg_core.kinematics import foot_jacobian, foot_position, inverse_kinematics
 from qddleg_core.leg import LegDescription
@@ -110,6 +110,11 @@ class DriveBus(Protocol):
 
     fault: str | None
 
+    @property
+    def joints(self) -> Sequence[MountedJoint]:
+        """Per joint (hip, knee): its configuration (mounting, drive id)."""
+        ...
+
     def enable(self, set_zero: bool = False) -> None:
         """Bring the drives into operation (non-blocking)."""
         ...
@@ -154,6 +159,12 @@ class DriveBus(Protocol):
 
 class DriveSimulator(Protocol):
     """In-process simulated drives serving a DriveBus's bus."""
+
+    @property
+    def drives(self) -> Mapping[int, SimulatedDrive]:
+        """The simulated drives by bus id (``drives[joint.drive_id]``, see
+        :class:`~qddleg_core.devices.plant.SimulatedDrives`)."""
+        ...
 
     def pump(self) -> int:
         """Serve the frames waiting (synchronous simulators)."""
@@ -419,13 +430,17 @@ def _netft_calibration(ft: NetFtClient, p: Mapping[str, Any]) -> None:
 
 
 def create_backend(
-    parameters: Mapping[str, Any], leg: LegDescription, simulated_rotors: bool = True
+    parameters: Mapping[str, Any], leg: LegDescription, simulated_rotors: bool = True,
+    drive_clock: Callable[[], float] | None = None,
 ) -> HardwareBackend:
     """The backend from the bridge's parameter values (see qddleg_ros/backends.py).
 
     ``simulated_rotors=False`` (hardware-in-the-loop, :mod:`qddleg_core.simulation.hil`):
     the simulated drives do not integrate rotors of their own; a plant attached afterwards
-    moves them.
+    moves them. ``drive_clock``: the clock of the drive bus's timeouts (reply, heartbeat,
+    TPDO age, fault damping; default the monotonic wall clock) -- a lockstep plant's simulated
+    time, so that a slow cycle on a loaded machine (or the bridge waiting for the controller)
+    is no missed reply.
 
     Raises:
         ValueError: on inconsistent parameters (the node reports it and does not start);
@@ -476,19 +491,18 @@ def create_backend(
         if bool(p.get("motor_set_zero_on_start", False)):
             raise ValueError("motor_set_zero_on_start is not supported with cia402 drives "
                              "(zero them by the drive's homing or joint_zero_positions_rad)")
-        if not simulated_rotors:
-            raise ValueError("the hardware-in-the-loop stand drives MIT drives only so far "
-                             "(drive_families: [mit, mit])")
         from qddleg_core.devices import cia402_backend
 
         motors, simulator = cia402_backend.create_drives(p, leg, can_ids, directions, gears,
                                                          zero_pose, interface, channel,
-                                                         simulate)
+                                                         simulate, simulated_rotors,
+                                                         drive_clock)
         threaded = bool(p.get("sim_motor_thread", False))
         reply_wait_s = float(p.get("cia402_tpdo_wait_s", 0.0005))
     else:
         motors, simulator = _create_mit_drives(p, leg, can_ids, directions, gears, zero_pose,
-                                               interface, channel, simulate, simulated_rotors)
+                                               interface, channel, simulate, simulated_rotors,
+                                               drive_clock)
         threaded = bool(p.get("sim_motor_thread", False))
         reply_wait_s = float(p.get("motor_reply_wait_s", 0.0))
     ft = None
@@ -541,6 +555,7 @@ def _create_mit_drives(
     p: Mapping[str, Any], leg: LegDescription, can_ids: Sequence[int],
     directions: Sequence[float], gears: Sequence[float], zero_pose: Sequence[float],
     interface: str, channel: str, simulate: bool, simulated_rotors: bool = True,
+    clock: Callable[[], float] | None = None,
 ) -> tuple[can_driver.MotorBus, can_driver.SimulatedMotorBus | None]:
     """The MIT drives' host driver (and simulated drives) from the parameters."""
     presets = load_mit_presets()
@@ -591,6 +606,7 @@ def _create_mit_drives(
             reply_timeout_s=float(p.get("motor_reply_timeout_s", 0.05)),
             fault_damping_kd=float(p.get("motor_fault_damping_kd", 0.5)),
             fault_damping_duration_s=float(p.get("motor_fault_damping_duration_s", 1.0)),
+            clock=clock if clock is not None else time.monotonic,
         )
     except Exception:
         if simulator is not None:

@@ -1,16 +1,21 @@
 """The seam between simulated devices and a simulated plant (hardware-in-the-loop).
 
-A simulated drive (:class:`~qddleg_core.devices.can_driver.SimulatedMitDrive`, or any other
-drive simulator with the same attributes, e.g. a simulated CiA 402 drive) normally integrates
-its own rotor. Behind a plant (``rotor=False`` on the MIT drive) it does not: every physics
-step the plant
+A simulated drive (:class:`~qddleg_core.devices.can_driver.SimulatedMitDrive`,
+:class:`~qddleg_core.devices.cia402.SimulatedCia402Drive`, or any other drive simulator with
+the same attributes) normally integrates its own rotor. Behind a plant (``rotor=False``) it
+does not: every physics step the plant
 
 1. writes the motor-side state of its joint into the drive (``theta_rad``, ``omega_rad_s``:
    the joint state through the drive's :class:`DriveMounting` -- gear ratio, direction, zero
    offset), so the drive's replies report the simulated joint;
 2. reads the torque the drive decides on at that state (``torque_nm()``: the drive's own law,
-   e.g. the MIT law ``t_ff + kp (p_des - theta) + kd (v_des - omega)`` clamped to its range)
+   e.g. the MIT law ``t_ff + kp (p_des - theta) + kd (v_des - omega)`` clamped to its range,
+   or a CiA 402 drive's target torque (CST) or own position loop (CSP) clamped to 0x6072)
    and applies it to the joint through the same mounting (``tau_joint = d GR tau_motor``).
+
+Which drive a plant moves for which joint: each joint configuration of the host's drive bus
+is a :class:`MountedJoint` (its mounting and its drive's bus id) and each drive simulator
+offers its drives by that id (:class:`SimulatedDrives`), whatever the drive family.
 
 The plant itself (:class:`Plant`) is the physics -- the pybullet stand in
 :mod:`qddleg_core.simulation.hil` -- and the :class:`HardwareBackend
@@ -23,6 +28,7 @@ Nothing here imports python-can or pybullet.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Protocol
 
 
@@ -52,6 +58,26 @@ class DriveMounting(Protocol):
 
     def joint_torque(self, motor_nm: float) -> float:
         """Joint torque (N m) from the motor torque."""
+        ...
+
+
+class MountedJoint(DriveMounting, Protocol):
+    """A drive bus's joint configuration: its mounting and which drive serves it
+    (``JointMotorConfig``, ``Cia402JointUnits``)."""
+
+    @property
+    def drive_id(self) -> int:
+        """The drive's id on its bus (MIT: CAN id; CiA 402: node id)."""
+        ...
+
+
+class SimulatedDrives(Protocol):
+    """Simulated drives on a bus by their id (``SimulatedMotorBus``, ``SimulatedCia402Bus``):
+    ``drives[joint.drive_id]`` is the drive a plant moves for ``joint``."""
+
+    @property
+    def drives(self) -> Mapping[int, SimulatedDrive]:
+        """The drives by bus id."""
         ...
 
 

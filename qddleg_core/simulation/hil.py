@@ -1,20 +1,25 @@
 """Hardware-in-the-loop stand: the pybullet leg behind the real device interfaces.
 
 The bridge's ``hil`` backend is the :class:`~qddleg_core.devices.hardware_backend.
-HardwareBackend` -- MIT codec, :class:`~qddleg_core.devices.can_driver.MotorBus` on the
-python-can ``virtual`` bus, :class:`~qddleg_core.devices.netft.NetFtClient` over a real UDP RDT
-stream on 127.0.0.1, the mounting transform, tare and diagnostics, all unchanged -- with a
-:class:`HilPlant` behind its simulated devices instead of independent rotors and a canned
-force profile:
+HardwareBackend` -- either drive family (``drive_families``: MIT codec and
+:class:`~qddleg_core.devices.can_driver.MotorBus`, or CANopen CiA 402 and
+:class:`~qddleg_core.devices.cia402.Cia402Bus`) on the python-can ``virtual`` bus,
+:class:`~qddleg_core.devices.netft.NetFtClient` over a real UDP RDT stream on 127.0.0.1, the
+mounting transform, tare and diagnostics, all unchanged -- with a :class:`HilPlant` behind its
+simulated devices instead of independent rotors and a canned force profile:
 
-* drives: the simulated MIT drives (``SimulatedMitDrive(rotor=False)``) on the virtual bus
-  decode the host's frames and reply as before; every physics step (the stand's 4 kHz) the
-  plant writes each joint's state through its :class:`~qddleg_core.devices.plant.
-  DriveMounting` (``theta = theta0 + d GR q``, ``omega = d GR qd``) into its drive, takes the
-  drive's own MIT law at that state (``torque_nm()``: ``t_ff + kp (p_des - theta) + kd (v_des -
-  omega)`` clamped to the drive's range) and applies ``d GR tau_motor`` to the joint, cut only
-  by the actuator's torque-speed envelope at the joint's speed (the motor's physics: the same
-  :class:`~qddleg_core.actuator.TorqueSpeedEnvelope` the sim stand clips to);
+* drives: the simulated drives without a rotor of their own (``SimulatedMitDrive(rotor=
+  False)`` or ``SimulatedCia402Drive(rotor=False)``) on the virtual bus decode the host's
+  frames and reply as before; every physics step (the stand's 4 kHz) the plant writes each
+  joint's state through its :class:`~qddleg_core.devices.plant.DriveMounting` (``theta =
+  theta0 + d GR q``, ``omega = d GR qd``) into its drive, takes the drive's own decision at
+  that state (``torque_nm()``: MIT, ``t_ff + kp (p_des - theta) + kd (v_des - omega)`` clamped
+  to the drive's range; CiA 402 CST, the target torque of the last SYNC, CSP its own position
+  loop, clamped to 0x6072) and applies ``d GR tau_motor`` to the joint, cut only by the
+  actuator's torque-speed envelope at the joint's speed (the motor's physics: the same
+  :class:`~qddleg_core.actuator.TorqueSpeedEnvelope` the sim stand clips to). The drive of a
+  joint is ``simulator.drives[joint.drive_id]`` (:class:`~qddleg_core.devices.plant.
+  MountedJoint`, :class:`~qddleg_core.devices.plant.SimulatedDrives`) for either family;
 * force/torque: a :class:`~qddleg_core.devices.fake_netft.FakeNetFt` box (sample count,
   sequences, calibration page) on an ephemeral 127.0.0.1 port whose load is the stand's ground
   reaction turned into sensor axes by the bridge's configured mounting
@@ -41,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from qddleg_core.actuator import TorqueSpeedEnvelope
-from qddleg_core.devices import can_driver, hardware_backend
+from qddleg_core.devices import hardware_backend
 from qddleg_core.devices.fake_netft import FakeNetFt, FakeNetFtConfig
 from qddleg_core.devices.plant import DriveMounting, SimulatedDrive
 from qddleg_core.leg import LegDescription
@@ -242,21 +247,22 @@ def create_backend(
             ))
             p.update(netft_address="127.0.0.1", netft_local_address="127.0.0.1",
                      netft_port=fake.port, netft_http_port=fake.http_port)
-        backend = hardware_backend.create_backend(p, leg, simulated_rotors=False)
+        # lockstep: the drive bus's timeouts run on the plant's time (as the backend's clock)
+        drive_clock = (lambda: stand.time_s) if lockstep else None
+        backend = hardware_backend.create_backend(p, leg, simulated_rotors=False,
+                                                  drive_clock=drive_clock)
     except Exception:
         if fake is not None:
             fake.stop()
         stand.close()
         raise
     motors, simulator = backend.motors, backend.simulator
-    # MIT drives only so far (create_backend refuses cia402 without simulated rotors)
-    assert isinstance(motors, can_driver.MotorBus)
-    assert isinstance(simulator, can_driver.SimulatedMotorBus)
+    assert simulator is not None  # simulate_motors (checked above)
     rpy = [float(v) for v in p.get("netft_rpy_rad", [0.0, 0.0, 0.0])]
     plant = HilPlant(
         stand,
         motors.joints,
-        [simulator.drives[joint.can_id] for joint in motors.joints],
+        [simulator.drives[joint.drive_id] for joint in motors.joints],
         envelopes=(leg.hip_actuator.envelope, leg.knee_actuator.envelope),
         simulates_time=lockstep,
         netft=fake,

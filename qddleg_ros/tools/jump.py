@@ -22,7 +22,9 @@ largest box inside the line. The tool never publishes a plan itself.
 ``--stand hil`` jumps the same knee-extensor plan on the hardware-in-the-loop stand: the
 hardware bridge's device code path (MIT drives on the virtual CAN bus, the Net F/T over UDP)
 against the pybullet leg (``qddleg bringup hil``, config/hardware_bridge_hil.yaml,
-docs/hardware.md); the same 10 % target.
+docs/hardware.md); the same 10 % target. ``--hil-drives cia402`` runs it through simulated
+CiA 402 drives (CANopen, cyclic synchronous torque; config/hardware_bridge_hil_cia402.yaml)
+instead of the MIT drives.
 
 ``--target-apex H`` sets the optimiser's ``target_apex_m`` parameter at bring-up: the service
 plans a jump to the apex ``H`` (m) with the least Joule heat instead of the highest jump
@@ -60,6 +62,9 @@ STANDS = {"knee_extensor": "leg_knee_extensor.yaml", "realistic": "leg.yaml",
 STAND_SETS = {"hil": "hil"}
 """The bringup set of a stand (default ``sim``): ``hil`` runs the hardware bridge's device code
 path against the pybullet stand (config/hardware_bridge_hil.yaml)."""
+HIL_DRIVE_CONFIGS = {"mit": "hardware_bridge_hil.yaml",
+                     "cia402": "hardware_bridge_hil_cia402.yaml"}
+"""``--hil-drives``: the hardware bridge's parameter file of the hil stand per drive family."""
 KNEE_EXTENSOR_PLANS = ("knee_extensor", "hil")
 """Stands jumping the knee-extensor plan, held to the 10 % target."""
 TOLERANCE = 0.10
@@ -716,13 +721,16 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "force-logger": {"autostart": False, "output_dir": str((out / "bags").resolve())},
         "optimiser": optimiser,
     }
+    params_files = ({"hardware-bridge": HIL_DRIVE_CONFIGS[args.hil_drives]}
+                    if args.stand == "hil" else None)
     specs = node_set(STAND_SETS.get(args.stand, "sim"), str(leg_path), args.command_mode,
-                     args.timing, extra=extra)
+                     args.timing, extra=extra, params_files=params_files)
     log_path = out / "nodes.log"
     log_path.write_text("")
     echo = (lambda line: print(line, flush=True)) if args.verbose else None
     summary: dict[str, Any] = {
         "stand": args.stand,
+        "hil_drives": args.hil_drives if args.stand == "hil" else None,
         "leg_description": str(leg_path),
         "command_mode": args.command_mode,
         "timing": args.timing,
@@ -899,6 +907,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", default="out/jump", help="folder for bag, figures, logs")
     parser.add_argument("--json", default=None, help="write the summary JSON here")
     parser.add_argument("--stand", choices=sorted(STANDS), default="knee_extensor")
+    parser.add_argument(
+        "--hil-drives",
+        choices=sorted(HIL_DRIVE_CONFIGS),
+        default="mit",
+        help="hil stand: the simulated drive family behind the hardware bridge (mit: "
+        "config/hardware_bridge_hil.yaml; cia402: config/hardware_bridge_hil_cia402.yaml)",
+    )
     parser.add_argument(
         "--command-mode",
         choices=("impedance", "effort"),
