@@ -511,6 +511,7 @@ def run_node(
                 # without its metadata); the teardown below is bounded anyway.
                 _ignore_stop_signals()
                 close()  # the node's own resources (bags, devices, threads) are released here
+        normal_scheduling_for_all_threads()
         # rclpy's teardown below has been seen to hang, rarely, after a clean close() (one
         # force-logger exit in many hundreds of runs); bound it so the process still exits with
         # its code, and leave the stacks in the log for diagnosis.
@@ -631,6 +632,25 @@ def set_middleware_priority(logger: Any, priority: int) -> int:
             logger.warning(f"cannot use SCHED_FIFO {priority} for the middleware: {error}")
             return 0
     logger.info(f"{count} middleware threads run SCHED_FIFO {priority}")
+    return count
+
+
+def normal_scheduling_for_all_threads() -> int:
+    """Put every thread of this process back to SCHED_OTHER (the teardown runs unprioritised).
+
+    With the bridge's executor and middleware threads at SCHED_FIFO, its ``destroy_node`` ended
+    in a segmentation fault inside the middleware now and then (realtime fault-injection and
+    delay tests; never in lockstep, where nothing runs SCHED_FIFO). Returns how many threads
+    were changed."""
+    count = 0
+    for task in Path("/proc/self/task").iterdir():
+        try:
+            tid = int(task.name)
+            if os.sched_getscheduler(tid) != os.SCHED_OTHER:
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+                count += 1
+        except (OSError, AttributeError, ValueError):
+            continue  # ended meanwhile, or not permitted: the teardown goes on regardless
     return count
 
 

@@ -251,3 +251,35 @@ def test_bringup_starts_a_node_anew_that_exited_deaf(tmp_path, monkeypatch):
         assert any("started anew" in line for line in processes.lines)
     finally:
         processes.stop()
+
+
+def test_the_teardown_puts_every_thread_back_to_normal_scheduling():
+    import os
+    import threading
+
+    import pytest
+
+    from qddleg_ros.node_support import normal_scheduling_for_all_threads
+
+    ready, done = threading.Event(), threading.Event()
+    native: list[int] = []
+
+    def worker() -> None:
+        native.append(threading.get_native_id())
+        ready.set()
+        done.wait(10.0)
+
+    thread = threading.Thread(target=worker, daemon=True)
+    thread.start()
+    ready.wait(5.0)
+    try:
+        os.sched_setscheduler(native[0], os.SCHED_FIFO, os.sched_param(1))
+    except PermissionError:
+        done.set()
+        pytest.skip("SCHED_FIFO is not permitted here")
+    try:
+        assert normal_scheduling_for_all_threads() >= 1
+        assert os.sched_getscheduler(native[0]) == os.SCHED_OTHER
+    finally:
+        done.set()
+        thread.join(5.0)
