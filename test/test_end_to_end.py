@@ -149,7 +149,9 @@ def test_realistic_stand_jumps_the_detailed_plan_of_the_service(tmp_path):
     assert summary["planner"] == "detailed_leg"
     assert summary["thesis_plan"]["model"] == "detailed_leg"
     assert summary["leg_description"] == str(config_path("leg.yaml"))
-    check_jump(summary, 0.05)
+    # issue 13: the detailed plan's predicted apex (from its info on the wire) within 3 %
+    # (measured +0.07 %: 0.9131 m against 0.9125 m)
+    check_jump(summary, 0.03)
     check_commanded_torques_inside_the_envelope(summary)
 
 
