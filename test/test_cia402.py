@@ -365,3 +365,20 @@ def test_canopen_base_node_402_drives_the_simulated_drive() -> None:
         network.sync.stop()
         network.disconnect()
         sim.stop()
+
+
+def test_the_host_activity_clock_leaves_out_the_hosts_own_stalls():
+    """Readings 1 ms apart advance it 1 ms; a 200 ms gap advances it by max_step_s only."""
+    from qddleg_core.clock import HostActivityClock
+
+    now = [100.0]
+    clock = HostActivityClock(max_step_s=0.01, source=lambda: now[0])
+    t0 = clock()
+    for _ in range(10):
+        now[0] += 0.001
+    assert clock() - t0 == pytest.approx(0.010)
+    now[0] += 0.2  # the host was descheduled
+    assert clock() - t0 == pytest.approx(0.020)
+    assert clock.stalled_s == pytest.approx(0.19)
+    now[0] += 0.005
+    assert clock() - t0 == pytest.approx(0.025)

@@ -8,11 +8,11 @@ Imported by :func:`qddleg_core.devices.hardware_backend.create_backend` only whe
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from qddleg_core.clock import HostActivityClock
 from qddleg_core.devices import cia402
 from qddleg_core.devices.can_driver import open_bus
 from qddleg_core.devices.cia402_units import Cia402JointUnits, encoder_counts_per_rev
@@ -68,6 +68,11 @@ def joint_units(
     return joints
 
 
+HOST_STALL_STEP_S = 0.01
+"""A host stall counts as at most this much time of the drives' silence (10 cycles at 1 kHz;
+the heartbeat and TPDO timeouts are 0.1 and 0.05 s)."""
+
+
 def create_drives(
     p: Mapping[str, Any], leg: LegDescription, node_ids: Sequence[int],
     directions: Sequence[float], gears: Sequence[float], zero_pose: Sequence[float],
@@ -77,7 +82,8 @@ def create_drives(
     """The configured :class:`~.cia402.Cia402Bus` (NMT operational, PDOs mapped) and, with
     ``simulate_motors``, the simulated drives serving it (``simulated_rotors=False``: drives
     without a rotor of their own, moved by a hardware-in-the-loop plant). ``clock``: of the
-    host's timeouts (default the monotonic wall clock).
+    host's timeouts (default: monotonic time in which a host stall counts as at most
+    :data:`HOST_STALL_STEP_S`, :class:`~qddleg_core.clock.HostActivityClock`).
 
     Raises:
         ValueError: bad parameters, or drives that do not answer the set-up (the node
@@ -134,7 +140,8 @@ def create_drives(
         max_missed_cycles=int(p.get("cia402_max_missed_cycles", 20)),
         fault_damping_kd=float(p.get("motor_fault_damping_kd", 0.5)),
         fault_damping_duration_s=float(p.get("motor_fault_damping_duration_s", 1.0)),
-        clock=clock if clock is not None else time.monotonic,
+        # the host's own stalls are not the drives' silence (qddleg_core.clock)
+        clock=clock if clock is not None else HostActivityClock(HOST_STALL_STEP_S),
     )
     try:
         motors.configure()
