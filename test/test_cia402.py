@@ -382,3 +382,20 @@ def test_the_host_activity_clock_leaves_out_the_hosts_own_stalls():
     assert clock.stalled_s == pytest.approx(0.19)
     now[0] += 0.005
     assert clock() - t0 == pytest.approx(0.025)
+
+
+def test_the_tpdo_timeout_runs_from_the_first_sync_after_enable(rig) -> None:
+    """A bridge builds its node for a while between enable() and its first cycle, the drives'
+    heartbeats arriving meanwhile: no TPDO is due before the first SYNC (a fresh-clone run
+    tripped "no TPDO for 0.053 s" at the first poll). A drive that then stays silent trips."""
+    host, _, drives = rig(pdo_timeout_s=0.05, max_missed_cycles=0)
+    host.enable()
+    time.sleep(0.3)
+    host.poll()
+    assert host.fault is None, host.fault
+    cycle(host, 0.1)
+    assert host.fault is None, host.fault
+    drives[0]._mapping_dirty = False
+    drives[0]._tpdo = []  # silent from now on: the timeout still trips
+    cycle(host, 0.2)
+    assert host.fault is not None and "hip drive (node 1): no TPDO" in host.fault, host.fault

@@ -372,6 +372,7 @@ class Cia402Bus:
         self._reset_until_s = -math.inf
         self._missing: list[str] = []
         self._condition = threading.Condition()
+        self._tpdo_timeout_armed = False  # by the first SYNC after enable()
         self._problem_count = 0
         self._last_problem_s = -math.inf
 
@@ -557,9 +558,10 @@ class Cia402Bus:
             raise ValueError("set zero is not supported on CiA 402 drives (use the drive's "
                              "homing or joint_zero_positions_rad)")
         if not self.enabled:
-            now = self.clock()
-            for status in self.status:  # the TPDO timeout runs from here
-                status.last_tpdo_s = max(status.last_tpdo_s, now)
+            # The TPDO timeout runs from the first SYNC sent after this (no TPDO is due
+            # before it): a bridge that builds its node for a while before its first cycle,
+            # heartbeats arriving meanwhile, tripped "no TPDO" at its first poll.
+            self._tpdo_timeout_armed = False
         self.enabled = True
 
     def wait_enabled(self, timeout_s: float = 1.0, period_s: float | None = None) -> bool:
@@ -748,6 +750,10 @@ class Cia402Bus:
             for status in self.status:
                 status.fresh = 0
             self.sync_sent_s = self.clock()
+            if self.enabled and not self._tpdo_timeout_armed:
+                self._tpdo_timeout_armed = True
+                for status in self.status:
+                    status.last_tpdo_s = max(status.last_tpdo_s, self.sync_sent_s)
         if self._send(0x80, b""):
             self.syncs_sent += 1
 
@@ -776,7 +782,7 @@ class Cia402Bus:
                            now)
             elif status.operational_seen and status.nmt_state != 5 and not resetting:
                 self._trip(f"{name}: left NMT operational (state {status.nmt_state})", now)
-            elif now - status.last_tpdo_s > self.pdo_timeout_s:
+            elif self._tpdo_timeout_armed and now - status.last_tpdo_s > self.pdo_timeout_s:
                 self._trip(f"{name}: no TPDO for {now - status.last_tpdo_s:.3f} s", now)
             elif status.state in (FAULT, FAULT_REACTION_ACTIVE) and not resetting:
                 self._trip(f"{name}: drive in {status.state}", now)
