@@ -41,6 +41,7 @@ import numpy as np
 
 from qddleg_core.backend import drive_law_nm
 from qddleg_core.devices import mit_protocol as mit
+from qddleg_core.devices.drive_readings import DriveReadings
 from qddleg_core.records import HealthStatus
 
 FORBIDDEN_INTERFACES = frozenset({"udp_multicast", "multicast"})
@@ -151,7 +152,7 @@ class MotorStatus:
     torque_saturations: int = 0
 
 
-class MotorBus:
+class MotorBus(DriveReadings[MotorStatus]):
     """Commands MIT drives and collects their replies, never blocking.
 
     Call :meth:`enable` once, then per control cycle :meth:`poll` (drain replies, check
@@ -425,24 +426,7 @@ class MotorBus:
                            f"for {now - since:.3f} s", now)
                 return
 
-    def _trip(self, reason: str, now: float) -> None:
-        if self.fault is None:
-            self.fault = reason
-            self.fault_at_s = now
-
-    # --- reporting ----------------------------------------------------------------------
-    def positions(self) -> np.ndarray:
-        """Joint positions (rad) in joint order."""
-        return np.array([status.position_rad for status in self.status])
-
-    def velocities(self) -> np.ndarray:
-        """Joint velocities (rad/s)."""
-        return np.array([status.velocity_rad_s for status in self.status])
-
-    def torques(self) -> np.ndarray:
-        """Joint torques (N m) reported by the drives."""
-        return np.array([status.torque_nm for status in self.status])
-
+    # --- reporting (positions, velocities, torques: DriveReadings) ------------------------
     def health(self, name: str) -> HealthStatus:
         """One diagnostic status for the motor bus."""
         now = self.clock()

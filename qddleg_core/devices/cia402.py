@@ -52,6 +52,7 @@ from canopen.emcy import EmcyError
 
 from qddleg_core.backend import ActuatorSetpoint, DriveLaw, drive_law_nm
 from qddleg_core.devices.cia402_units import Cia402JointUnits, interpolation_time_period
+from qddleg_core.devices.drive_readings import DriveReadings
 from qddleg_core.errors import DeviceError
 from qddleg_core.records import HealthStatus
 
@@ -284,7 +285,7 @@ class Cia402Status:
     last_controlword: int = 0
 
 
-class Cia402Bus:
+class Cia402Bus(DriveReadings[Cia402Status]):
     """Commands CiA 402 drives cyclically over a connected ``canopen.Network``, never blocking
     in the cycle (see the module docstring for the protocol and the safety latch).
 
@@ -789,24 +790,7 @@ class Cia402Bus:
             if self.fault is not None:
                 return
 
-    def _trip(self, reason: str, now: float) -> None:
-        if self.fault is None:
-            self.fault = reason
-            self.fault_at_s = now
-
-    # --- reporting ----------------------------------------------------------------------
-    def positions(self) -> np.ndarray:
-        """Joint positions (rad) in joint order."""
-        return np.array([status.position_rad for status in self.status])
-
-    def velocities(self) -> np.ndarray:
-        """Joint velocities (rad/s)."""
-        return np.array([status.velocity_rad_s for status in self.status])
-
-    def torques(self) -> np.ndarray:
-        """Joint torques (N m) from the drives' torque actual values."""
-        return np.array([status.torque_nm for status in self.status])
-
+    # --- reporting (positions, velocities, torques: DriveReadings) ------------------------
     def latency_percentiles_s(self, *percentiles: float) -> list[float]:
         """SYNC -> last TPDO latency percentiles (s) over the samples kept."""
         if not self.latencies_s:
