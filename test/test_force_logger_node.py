@@ -237,12 +237,31 @@ def test_start_stop_services_record_one_experiment_each(start_node, ros_node, tm
     assert logger.alive()
 
 
+def publish_jump_profile(pubs, t, force, z, zdot, start_s: float = 50.0) -> None:
+    """Publish a synthetic jump (test_jump_metrics.profile) as joint states and wrenches
+    stamped from ``start_s``, pausing now and then so no reader's history overflows."""
+    from qddleg_msgs_py.conversions import time_to_msg
+
+    for k in range(len(t)):
+        stamp = time_to_msg(start_s + float(t[k]))
+        state = JointState(name=["rail", "hip", "knee"], position=[float(z[k]), 0.0, 1.0],
+                           velocity=[float(zdot[k]), 0.0, 0.0], effort=[0.0, 0.0, 0.0])
+        state.header.stamp = stamp
+        pubs[names.JOINT_STATES_TOPIC].publish(state)
+        wrench = WrenchStamped()
+        wrench.header.stamp = stamp
+        wrench.wrench.force.z = float(force[k])
+        pubs[names.WRENCH_TOPIC].publish(wrench)
+        if k % 25 == 0:
+            time.sleep(0.002)
+
+
 def test_live_jump_metrics_are_published_against_the_plan(start_node, ros_node, tmp_path):
     from test_jump_metrics import PEAK_N, profile
     from test_report import make_plan
     from trajectory_msgs.msg import JointTrajectory
 
-    from qddleg_msgs_py.conversions import jump_plan_to_msg, time_to_msg
+    from qddleg_msgs_py.conversions import jump_plan_to_msg
 
     start_node("force-logger", "--ros-args", "-p", f"output_dir:={tmp_path}")
     reports = []
@@ -254,18 +273,7 @@ def test_live_jump_metrics_are_published_against_the_plan(start_node, ros_node, 
     pubs = publishers(ros_node)
     assert spin_until(ros_node, lambda: plan_pub.get_subscription_count() >= 1, 10.0)
     t, force, z, zdot, exp = profile()
-    for k in range(len(t)):
-        stamp = time_to_msg(50.0 + float(t[k]))
-        state = JointState(name=["rail", "hip", "knee"], position=[float(z[k]), 0.0, 1.0],
-                           velocity=[float(zdot[k]), 0.0, 0.0], effort=[0.0, 0.0, 0.0])
-        state.header.stamp = stamp
-        pubs[names.JOINT_STATES_TOPIC].publish(state)
-        wrench = WrenchStamped()
-        wrench.header.stamp = stamp
-        wrench.wrench.force.z = float(force[k])
-        pubs[names.WRENCH_TOPIC].publish(wrench)
-        if k % 25 == 0:
-            time.sleep(0.002)
+    publish_jump_profile(pubs, t, force, z, zdot)
     assert spin_until(ros_node, lambda: bool(reports), 10.0), "no jump metrics published"
     (status,) = reports[0].status
     values = {kv.key: float(kv.value) for kv in status.values}
@@ -317,7 +325,7 @@ def test_the_plan_info_is_recorded_and_the_metrics_use_the_predicted_apex(
     from test_plan_conversion import detailed_plan
 
     from qddleg_core.recording import needs_recovery
-    from qddleg_msgs_py.conversions import jump_plan_to_msgs, time_to_msg
+    from qddleg_msgs_py.conversions import jump_plan_to_msgs
     from qddleg_ros.force_logger_node import DEFAULT_TOPICS
 
     assert names.JUMP_PLAN_INFO_TOPIC in DEFAULT_TOPICS
@@ -340,18 +348,7 @@ def test_the_plan_info_is_recorded_and_the_metrics_use_the_predicted_apex(
                       or "plan received: model detailed_leg" in logger.output(), 10.0), (
         logger.output())
     t, force, z, zdot, _ = profile()
-    for k in range(len(t)):
-        stamp = time_to_msg(50.0 + float(t[k]))
-        state = JointState(name=["rail", "hip", "knee"], position=[float(z[k]), 0.0, 1.0],
-                           velocity=[float(zdot[k]), 0.0, 0.0], effort=[0.0, 0.0, 0.0])
-        state.header.stamp = stamp
-        pubs[names.JOINT_STATES_TOPIC].publish(state)
-        wrench = WrenchStamped()
-        wrench.header.stamp = stamp
-        wrench.wrench.force.z = float(force[k])
-        pubs[names.WRENCH_TOPIC].publish(wrench)
-        if k % 25 == 0:
-            time.sleep(0.002)
+    publish_jump_profile(pubs, t, force, z, zdot)
     assert spin_until(ros_node, lambda: bool(reports), 10.0), "no jump metrics published"
     values = {kv.key: float(kv.value) for kv in reports[0].status[0].values}
     assert values["plan_h_max_m"] == pytest.approx(plan.h_max_m, rel=1e-5)
