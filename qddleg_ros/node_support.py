@@ -17,6 +17,7 @@ import re
 import sys
 import threading
 import time
+import traceback
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -500,9 +501,13 @@ def run_node(
     except Exception:
         # SIGINT/SIGTERM may shut the context down while the executor builds its wait set;
         # rclpy then raises RCLError ("the given context is not valid") instead of
-        # ExternalShutdownException: that is a shutdown, not a failure.
+        # ExternalShutdownException: that is a shutdown, not a failure. Anything else is a
+        # failure: its traceback printed here and exit code 1 (re-raised, it was lost in the
+        # os._exit of the teardown below and the process exited 0 in silence).
         if rclpy.ok():
-            raise
+            traceback.print_exc()
+            print("[qddleg] node failed: unexpected error (traceback above)", file=sys.stderr)
+            code = 1
     finally:
         if node is not None:
             close = getattr(node, "close", None)

@@ -283,3 +283,26 @@ def test_the_teardown_puts_every_thread_back_to_normal_scheduling():
     finally:
         done.set()
         thread.join(5.0)
+
+
+def test_a_node_whose_constructor_fails_unexpectedly_exits_1_with_its_traceback() -> None:
+    """An unexpected exception (not a ValueError of bad parameters) in the node's constructor:
+    its traceback on stderr and exit code 1 (it was lost in the teardown's os._exit: 0)."""
+    import subprocess
+    import sys
+
+    from conftest import ros_env
+
+    result = subprocess.run(
+        [sys.executable, "-c",
+         "import sys, qddleg_ros.node_support as s\n"
+         "def build():\n"
+         "    raise RuntimeError('the wiring is broken')\n"
+         "s.run_node(build, ['qddleg-test'])\n"
+         "print('not here')\n"],
+        capture_output=True, text=True, timeout=60, env=ros_env(),
+    )
+    assert result.returncode == 1, (result.returncode, result.stderr)
+    assert "RuntimeError: the wiring is broken" in result.stderr, result.stderr
+    assert "node failed: unexpected error" in result.stderr
+    assert "not here" not in result.stdout
