@@ -18,7 +18,7 @@ from qddleg_core.simulation.stand import (  # noqa: E402
     SimulatedStand,
     StandConfig,
 )
-from qddleg_core.simulation.urdf import leg_urdf  # noqa: E402
+from qddleg_core.robot_description import leg_urdf  # noqa: E402
 
 LEG = load_leg_description()
 LEG_KE = load_leg_description(config_path("leg_knee_extensor.yaml"))

@@ -56,7 +56,7 @@ from qddleg_core.errors import ConfigError
 from qddleg_core.kinematics import inverse_kinematics
 from qddleg_core.leg import LegDescription
 from qddleg_core.records import LegState, WrenchSample
-from qddleg_core.simulation.urdf import leg_urdf, stand_geometry
+from qddleg_core.robot_description import leg_urdf, stand_geometry
 
 MAX_JOINT_SPEED = 1.0e5
 """Clamp on every generalised velocity of the stand (rad/s, m/s): pybullet's 100 made energy.
