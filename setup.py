@@ -14,6 +14,7 @@ NODE_SCRIPTS = [
     "hardware_bridge = qddleg_ros.hardware_bridge_node:main",
     "force_logger = qddleg_ros.force_logger_node:main",
     "fake_netft = qddleg_ros.tools.fake_netft:main",
+    "viz = qddleg_ros.viz_node:main",
     "qddleg = qddleg_ros.cli:main",
 ]
 
@@ -25,7 +26,8 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE_NAME]),
         ("share/" + PACKAGE_NAME, ["package.xml"]),
         ("share/" + PACKAGE_NAME + "/config",
-         sorted(glob("config/*.yaml")) + sorted(glob("config/*.eds"))),
+         sorted(glob("config/*.yaml")) + sorted(glob("config/*.eds"))
+         + sorted(glob("config/*.json"))),
     ],
     package_data={"qddleg_core": ["py.typed"]},
     install_requires=["setuptools"],

@@ -17,6 +17,17 @@ CONTROLLER_STATE_TOPIC = "/qddleg/controller_state"
 JUMP_METRICS_TOPIC = "/qddleg/jump_metrics"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 CLOCK_TOPIC = "/clock"
+ROBOT_DESCRIPTION_TOPIC = "robot_description"
+"""std_msgs/String: the leg's URDF (qddleg_core.robot_description), latched by the bridges
+(relative: ``/robot_description`` in the root namespace, the ROS convention)."""
+
+VIZ_TRANSFORMS_CHANNEL = "tf"
+"""Foxglove channel of ``qddleg viz`` (not a ROS topic): foxglove.FrameTransforms of the leg."""
+VIZ_GROUND_FORCE_CHANNEL = "qddleg/viz/ground_force"
+"""Foxglove channel of ``qddleg viz``: foxglove.SceneUpdate, the ground-force arrow."""
+VIZ_TRACKING_CHANNEL = "qddleg/viz/tracking"
+"""Foxglove channel of ``qddleg viz``: JSON, measured height, force and torques beside the
+plan's at the same time from the push-off start."""
 
 OPTIMISE_SERVICE = "/qddleg/optimise"
 JUMP_SERVICE = "/qddleg/jump"
@@ -43,6 +54,10 @@ __all__ = [
     "JUMP_METRICS_TOPIC",
     "DIAGNOSTICS_TOPIC",
     "CLOCK_TOPIC",
+    "ROBOT_DESCRIPTION_TOPIC",
+    "VIZ_TRANSFORMS_CHANNEL",
+    "VIZ_GROUND_FORCE_CHANNEL",
+    "VIZ_TRACKING_CHANNEL",
     "OPTIMISE_SERVICE",
     "JUMP_SERVICE",
     "STOP_SERVICE",

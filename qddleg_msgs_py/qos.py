@@ -24,6 +24,9 @@
 * The jump plan and its info (``/qddleg/jump_plan``, ``/qddleg/jump_plan_info``): reliable,
   transient-local, depth 1, so a late subscriber gets the current plan and its description
   (:data:`PLAN_INFO_QOS` is :data:`PLAN_QOS`: the pair is latched alike).
+* The robot description (``robot_description``, the URDF): reliable, transient-local, depth
+  1 (:data:`ROBOT_DESCRIPTION_QOS`, robot_state_publisher's profile): a viewer that starts
+  later still gets it.
 * Status topics (controller state, metrics, diagnostics): reliable, volatile, depth 10.
 * Recorders subscribe with :data:`RECORDER_QOS` (reliable, depth 1000).
 """
@@ -73,6 +76,12 @@ PLAN_QOS = QoSProfile(
 )
 PLAN_INFO_QOS = PLAN_QOS
 """The plan info is latched exactly as the plan (one profile: they cannot drift apart)."""
+ROBOT_DESCRIPTION_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 STATUS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=10,

@@ -48,6 +48,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "call a qddleg service (optimise, jump, stop, enable true|false, ...)",
     ),
     "report": ("qddleg_ros.tools.report:main", "figures and JSON summary from a rosbag2 bag"),
+    "viz": ("qddleg_ros.viz_node:main", "live view: Foxglove WebSocket server (ws://127.0.0.1:8765)"),
 }
 
 
@@ -57,6 +58,7 @@ NODES: dict[str, str] = {
     "sim-bridge": "sim_bridge",
     "hardware-bridge": "hardware_bridge",
     "force-logger": "force_logger",
+    "viz": "viz",
 }
 """Node subcommands and their ROS node names (also their ``ros2 run qddleg_ros`` names)."""
 
@@ -75,6 +77,10 @@ def node_parameters(subcommand: str) -> list[tuple[str, list[ParameterSpec]]]:
         from qddleg_ros.force_logger_node import PARAMETERS
 
         return [("", list(PARAMETERS))]
+    if subcommand == "viz":
+        from qddleg_ros.viz_node import PARAMETERS as VIZ_PARAMETERS
+
+        return [("", list(VIZ_PARAMETERS))]
     if subcommand in ("sim-bridge", "hardware-bridge"):
         from qddleg_ros.backends import BACKEND_FACTORIES, BACKEND_PARAMETERS
         from qddleg_ros.leg_bridge_node import common_parameters

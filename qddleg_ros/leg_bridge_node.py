@@ -11,7 +11,8 @@ Topics and services:
   frame ``ground``: the force the ground applies to the foot, x forward, z up; standing still
   force.z = weight; torque about the ground point below the rail) at ``publish_rate_hz``;
   ``/clock`` (rosgraph_msgs/Clock) in lockstep timing of a simulating backend;
-  ``/diagnostics`` at 1 Hz;
+  ``/diagnostics`` at 1 Hz; ``robot_description`` (std_msgs/String, latched: the leg's URDF,
+  :func:`qddleg_core.robot_description.leg_urdf`, once at start);
 * subscribes ``/qddleg/joint_trajectory`` (trajectory_msgs/JointTrajectory: drive setpoints
   with their gains, executed at the physics/drive rate; layout in
   :mod:`qddleg_msgs_py.conversions`) and ``/qddleg/controller_heartbeat`` (std_msgs/Header:
@@ -55,7 +56,7 @@ from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -63,6 +64,7 @@ from qddleg_core.bridge_logic import GateConfig, SetpointScheduler
 from qddleg_core.clock import monotonic_s
 from qddleg_core.leg import load_leg_description, resolve_leg_path
 from qddleg_core.records import HealthStatus
+from qddleg_core.robot_description import leg_urdf
 from qddleg_msgs_py import names, qos
 from qddleg_msgs_py.conversions import (
     MessageError,
@@ -195,6 +197,14 @@ class LegBridgeNode(Node):
         )
         self._diag_pub = self.create_publisher(
             DiagnosticArray, names.DIAGNOSTICS_TOPIC, qos.STATUS_QOS
+        )
+        # The URDF of the model the backend runs (rotor links as the pybullet stand has
+        # them), latched for viewers that start later (RViz, Foxglove, qddleg viz).
+        self._description_pub = self.create_publisher(
+            String, names.ROBOT_DESCRIPTION_TOPIC, qos.ROBOT_DESCRIPTION_QOS
+        )
+        self._description_pub.publish(
+            String(data=leg_urdf(self.leg, bool(values.get("reflected_inertia", True))))
         )
         self.create_subscription(
             JointTrajectory,
