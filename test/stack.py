@@ -25,7 +25,8 @@ class Stack:
     """``qddleg bringup sim`` as processes, watched by an in-process monitor node."""
 
     def __init__(self, out: Path, timing: str, skip: tuple[str, ...] = (),
-                 logger_autostart: bool = False) -> None:
+                 logger_autostart: bool = False,
+                 viz: dict[str, Any] | None = None) -> None:
         self.out = out
         self.timing = timing
         self.leg = load_leg_description(LEG_PATH)
@@ -34,7 +35,10 @@ class Stack:
                              "output_dir": str((out / "bags").resolve())},
             "optimiser": {"tau_max": 9.7, "omega_max": 37.0},
         }
-        specs = node_set("sim", str(LEG_PATH), "impedance", timing, skip=skip, extra=extra)
+        if viz is not None:  # the live view too (qddleg bringup --viz) with these parameters
+            extra["viz"] = viz
+        specs = node_set("sim", str(LEG_PATH), "impedance", timing, skip=skip, extra=extra,
+                         viz=viz is not None)
         out.mkdir(parents=True, exist_ok=True)
         self.processes = ProcessSet(specs, echo=None, log_path=out / "nodes.log")
         self.monitor: Monitor | None = None

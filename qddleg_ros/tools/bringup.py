@@ -10,7 +10,7 @@ process is left behind.
 Sets: ``sim`` = optimiser, sim-bridge, controller, force-logger; ``hardware`` = optimiser,
 hardware-bridge, controller, force-logger; ``hil`` = the hardware set with the hardware bridge
 on ``config/hardware_bridge_hil.yaml`` (hardware-in-the-loop: the real device code path
-against the pybullet stand, docs/hardware.md). ``--timing lockstep`` runs the bridge in
+against the pybullet stand, docs/hardware.md). ``--viz`` adds the live view to any set. ``--timing lockstep`` runs the bridge in
 lockstep (sim and hil) and the controller with ``timing: lockstep`` (one answer per joint
 state) and ``use_sim_time``.
 The controller owns every gain (they travel with its setpoints): the bridge gets none.
@@ -44,6 +44,7 @@ NODE_CONFIG = {
     "hardware-bridge": "hardware_bridge.yaml",
     "controller": "controller.yaml",
     "force-logger": "force_logger.yaml",
+    "viz": "viz.yaml",
 }
 SETS = {
     "sim": ("optimiser", "sim-bridge", "controller", "force-logger"),
@@ -89,12 +90,14 @@ def node_set(
     skip: Iterable[str] = (),
     extra: dict[str, dict[str, Any]] | None = None,
     params_files: dict[str, str] | None = None,
+    viz: bool = False,
 ) -> list[NodeSpec]:
     """The :class:`NodeSpec` list of a set with the overrides the options imply.
 
     ``params_files`` replaces a node's parameter file (``{"hardware-bridge":
     "hardware_bridge_sim.yaml"}``: a path, or a name in config/; a relative path is found in
     the current directory, else in the package's config/, and handed on as an absolute path).
+    ``viz`` adds the live view (``qddleg viz``, config/viz.yaml) with the set's leg.
     """
     if kind not in SETS:
         raise ValueError(f"unknown set {kind!r}; known: {sorted(SETS)}")
@@ -104,7 +107,7 @@ def node_set(
         leg_description = str(config_path(leg_description))
     elif leg_description:
         leg_description = str(Path(leg_description).resolve())
-    for subcommand in SETS[kind]:
+    for subcommand in SETS[kind] + (("viz",) if viz else ()):
         if subcommand in skip:
             continue
         default = SET_CONFIG.get(kind, {}).get(subcommand, NODE_CONFIG[subcommand])
@@ -117,6 +120,9 @@ def node_set(
         if subcommand.endswith("bridge"):
             if subcommand == "sim-bridge" or kind == "hil":
                 overrides["timing"] = timing
+            if leg_description:
+                overrides["leg_description"] = leg_description
+        elif subcommand == "viz":
             if leg_description:
                 overrides["leg_description"] = leg_description
         elif subcommand == "controller":
@@ -366,6 +372,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="use FILE (path or name in config/) as NODE's parameter file, e.g. "
         "hardware-bridge=hardware_bridge_sim.yaml for simulated drives and a fake F/T sensor",
     )
+    parser.add_argument(
+        "--viz", action="store_true",
+        help="also start the live view (qddleg viz: Foxglove on ws://127.0.0.1:8765)",
+    )
     parser.add_argument("--log", type=Path, default=None, help="also write the output here")
     parser.add_argument(
         "--stop-timeout", type=float, default=5.0, help="grace time per signal (s)"
@@ -392,7 +402,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 )
             params_files[node] = file_name
         specs = node_set(
-            args.set, args.leg or None, mode, args.timing, args.skip, extra, params_files
+            args.set, args.leg or None, mode, args.timing, args.skip, extra, params_files,
+            viz=args.viz,
         )
     except ValueError as error:
         print(f"qddleg bringup: {error}", file=sys.stderr)
