@@ -52,9 +52,9 @@ from trajectory_msgs.msg import JointTrajectory
 
 from qddleg_core.leg import load_leg_description, resolve_leg_path
 from qddleg_core.live_view import PlanTracking, RateLimiter, ground_force_arrow
-from qddleg_core.records import HealthStatus, LegState
 from qddleg_core.recording.cdr import wrench_stamped_fields
 from qddleg_core.recording.types import message_definition
+from qddleg_core.records import HealthStatus, LegState
 from qddleg_core.robot_description import frame_transforms, static_transforms
 from qddleg_msgs_py import names, qos
 from qddleg_msgs_py.conversions import (
@@ -213,7 +213,8 @@ class VizNode(Node):
         self._channels[names.VIZ_TRANSFORMS_CHANNEL] = FrameTransformsChannel(
             self.resolve_topic_name(names.VIZ_TRANSFORMS_CHANNEL), context=self._foxglove_context)
         self._channels[names.VIZ_GROUND_FORCE_CHANNEL] = SceneUpdateChannel(
-            self.resolve_topic_name(names.VIZ_GROUND_FORCE_CHANNEL), context=self._foxglove_context)
+            self.resolve_topic_name(names.VIZ_GROUND_FORCE_CHANNEL),
+            context=self._foxglove_context)
         self._channels[names.VIZ_TRACKING_CHANNEL] = foxglove.Channel(
             self.resolve_topic_name(names.VIZ_TRACKING_CHANNEL), schema=TRACKING_SCHEMA,
             context=self._foxglove_context)
@@ -480,7 +481,8 @@ def _timestamp(stamp_s: float) -> Any:
     from foxglove.messages import Timestamp
 
     seconds = math.floor(stamp_s)
-    return Timestamp(sec=int(seconds), nsec=min(999_999_999, int(round((stamp_s - seconds) * 1e9))))
+    nanoseconds = min(999_999_999, int(round((stamp_s - seconds) * 1e9)))
+    return Timestamp(sec=int(seconds), nsec=nanoseconds)
 
 
 def main(args: Sequence[str] | None = None) -> int:

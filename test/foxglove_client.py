@@ -98,7 +98,7 @@ class FoxgloveClient:
             while not self._stop.is_set():
                 try:
                     frame = await asyncio.wait_for(ws.recv(), 0.2)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     continue
                 if isinstance(frame, str):
                     message = json.loads(frame)

@@ -13,12 +13,12 @@ from qddleg_core import GRAVITY_M_S2  # noqa: E402
 from qddleg_core.backend import ActuatorSetpoint  # noqa: E402
 from qddleg_core.kinematics import foot_position  # noqa: E402
 from qddleg_core.leg import config_path, load_leg_description  # noqa: E402
+from qddleg_core.robot_description import leg_urdf  # noqa: E402
 from qddleg_core.simulation.stand import (  # noqa: E402
     ContactParameters,
     SimulatedStand,
     StandConfig,
 )
-from qddleg_core.robot_description import leg_urdf  # noqa: E402
 
 LEG = load_leg_description()
 LEG_KE = load_leg_description(config_path("leg_knee_extensor.yaml"))

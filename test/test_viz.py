@@ -328,12 +328,11 @@ def test_viz_survives_bad_messages_and_serves_latched_ones_to_late_clients(
 
 @pytest.mark.slow
 def test_viz_shows_the_stand_jumping_with_transforms_from_the_kinematics(tmp_path):
-    from rclpy.serialization import deserialize_message
     from geometry_msgs.msg import WrenchStamped
+    from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
     from stack import Stack
+    from std_msgs.msg import String
 
     port = free_port()
     topics = ["/joint_states", "/qddleg/wrench", "/tf", "/qddleg/viz/ground_force",

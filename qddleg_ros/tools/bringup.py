@@ -10,9 +10,9 @@ process is left behind.
 Sets: ``sim`` = optimiser, sim-bridge, controller, force-logger; ``hardware`` = optimiser,
 hardware-bridge, controller, force-logger; ``hil`` = the hardware set with the hardware bridge
 on ``config/hardware_bridge_hil.yaml`` (hardware-in-the-loop: the real device code path
-against the pybullet stand, docs/hardware.md). ``--viz`` adds the live view to any set. ``--timing lockstep`` runs the bridge in
-lockstep (sim and hil) and the controller with ``timing: lockstep`` (one answer per joint
-state) and ``use_sim_time``.
+against the pybullet stand, docs/hardware.md). ``--viz`` adds the live view (``qddleg viz``)
+to any set. ``--timing lockstep`` runs the bridge in lockstep (sim and hil) and the
+controller with ``timing: lockstep`` (one answer per joint state) and ``use_sim_time``.
 The controller owns every gain (they travel with its setpoints): the bridge gets none.
 """
 

@@ -79,11 +79,13 @@ def layout_json() -> str:
         series("height_m", "height", "#2ca02c"),
         series("plan_height_m", "height plan", "#000000", dashed=True),
     ], "m")
+    def raw(title: str, topic: str) -> fl.SplitItem:
+        return fl.SplitItem(content=fl.RawMessagesPanel(
+            title=title, config=fl.RawMessagesConfig(topic_path=f"{_root(topic)}.data")))
+
     status = fl.SplitContainer(direction="row", items=[
-        fl.SplitItem(content=fl.RawMessagesPanel(title="Controller state", config=fl.RawMessagesConfig(
-            topic_path=f"{_root(names.CONTROLLER_STATE_TOPIC)}.data"))),
-        fl.SplitItem(content=fl.RawMessagesPanel(title="Last jump", config=fl.RawMessagesConfig(
-            topic_path=f"{_root(names.JUMP_METRICS_TOPIC)}.data"))),
+        raw("Controller state", names.CONTROLLER_STATE_TOPIC),
+        raw("Last jump", names.JUMP_METRICS_TOPIC),
     ])
     layout = fl.Layout(content=fl.SplitContainer(direction="row", items=[
         fl.SplitItem(proportion=1.1, content=three_d),
