@@ -190,8 +190,9 @@ def test_shipped_layout_is_the_generated_one_and_uses_served_channels():
         names.VIZ_TRACKING_CHANNEL]}
     import re
 
-    mentioned = {m.split(".")[0] for m in re.findall(r'"(/[a-z_/]+(?:\.[a-z_.]+)?)"', text)}
-    assert {"/robot_description", "/qddleg/viz/ground_force", "/qddleg/viz/tracking"} <= mentioned
+    mentioned = set(re.findall(r'"(/[a-z_]+(?:/[a-z_]+)*)[."\[]', text))
+    assert {"/robot_description", "/qddleg/viz/ground_force", "/qddleg/viz/tracking",
+            "/qddleg/controller_state", "/qddleg/jump_metrics"} <= mentioned
     assert mentioned <= served, mentioned - served
 
 

@@ -79,13 +79,13 @@ def layout_json() -> str:
         series("height_m", "height", "#2ca02c"),
         series("plan_height_m", "height plan", "#000000", dashed=True),
     ], "m")
-    def raw(title: str, topic: str) -> fl.SplitItem:
+    def raw(title: str, path: str) -> fl.SplitItem:
         return fl.SplitItem(content=fl.RawMessagesPanel(
-            title=title, config=fl.RawMessagesConfig(topic_path=f"{_root(topic)}.data")))
+            title=title, config=fl.RawMessagesConfig(topic_path=path)))
 
     status = fl.SplitContainer(direction="row", items=[
-        raw("Controller state", names.CONTROLLER_STATE_TOPIC),
-        raw("Last jump", names.JUMP_METRICS_TOPIC),
+        raw("Controller state", f"{_root(names.CONTROLLER_STATE_TOPIC)}.data"),
+        raw("Last jump against its plan", f"{_root(names.JUMP_METRICS_TOPIC)}.status[0].values"),
     ])
     layout = fl.Layout(content=fl.SplitContainer(direction="row", items=[
         fl.SplitItem(proportion=1.1, content=three_d),

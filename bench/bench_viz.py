@@ -1,0 +1,156 @@
+"""CPU of the live view: ``qddleg bringup sim --viz`` jumping, per process, with and without a
+Foxglove client watching.
+
+The set (optimiser, sim-bridge, controller, force-logger, viz; realtime, 1 kHz states and
+wrench) is started as a user starts it; ``/qddleg/optimise`` + ``/qddleg/jump`` are called
+every 4 s (as bench_cpu.py's "jumping"); after a warm-up the CPU time of each node process
+(user + system, all threads, /proc) is taken over a window of wall time. Scenarios:
+
+* ``no viz``: the set without the live view (the reference);
+* ``viz, no client``: the view runs, nobody connected (it subscribes only to the latched
+  topics);
+* ``viz, client``: a Foxglove client (test/foxglove_client.py) subscribed to every channel
+  the shipped layout shows and the raw streams (joint states, wrench, transforms, arrow,
+  tracking, ...), at the default rates (transforms 60 Hz, streams 250 Hz).
+
+Figures are percent of one core, median (min - max) of ``--repeats`` runs.
+
+Run: ``.venv/bin/python bench/bench_viz.py [--seconds 10] [--repeats 2]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "bench"))
+sys.path.insert(0, str(REPO / "test"))
+
+from bench_cpu import _caller, _cpu_s  # noqa: E402
+
+NODES = ("optimiser", "sim-bridge", "controller", "force-logger", "viz")
+CLIENT_TOPICS = ["/joint_states", "/qddleg/wrench", "/tf", "/qddleg/viz/ground_force",
+                 "/qddleg/viz/tracking", "/robot_description", "/qddleg/controller_state",
+                 "/qddleg/jump_metrics", "/qddleg/jump_plan", "/qddleg/jump_plan_info",
+                 "/qddleg/joint_trajectory", "/diagnostics"]
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _node_pids(bringup: subprocess.Popen[bytes]) -> dict[str, int]:
+    pids: dict[str, int] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            words = [w.decode(errors="replace")
+                     for w in (entry / "cmdline").read_bytes().split(b"\0")]
+        except OSError:
+            continue
+        if ppid != bringup.pid:
+            continue
+        for node in NODES:
+            if node in words:
+                pids[node] = int(entry.name)
+    return pids
+
+
+def measure(seconds: float, viz: bool, client: bool, out: Path) -> tuple[dict[str, float], int]:
+    """Percent of one core per node over ``seconds``; and the messages the client got."""
+    from foxglove_client import FoxgloveClient
+
+    python = str(REPO / ".venv" / "bin" / "python")
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(101, 200))
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    out.mkdir(parents=True, exist_ok=True)
+    port = _free_port()
+    argv = [python, "-m", "qddleg_ros.cli", "bringup", "sim", "--set",
+            f"force-logger:output_dir:={out}"]
+    if viz:
+        argv += ["--viz", "--set", f"viz:port:={port}"]
+    bringup = subprocess.Popen(argv, cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.STDOUT, start_new_session=True)
+    stop = threading.Event()
+    caller = None
+    watcher = FoxgloveClient(port, CLIENT_TOPICS) if client else None
+    try:
+        if watcher is not None:
+            watcher.__enter__()
+        time.sleep(12.0)
+        pids = _node_pids(bringup)
+        caller = threading.Thread(target=_caller, args=(python, env, stop, 4.0), daemon=True)
+        caller.start()
+        time.sleep(2.0)
+        before = {node: _cpu_s(pid) for node, pid in pids.items()}
+        got_before = sum(len(v) for v in watcher.received.messages.values()) if watcher else 0
+        started = time.monotonic()
+        time.sleep(seconds)
+        elapsed = time.monotonic() - started
+        after = {node: _cpu_s(pid) for node, pid in pids.items()}
+        got = (sum(len(v) for v in watcher.received.messages.values()) - got_before
+               if watcher else 0)
+        return {node: 100.0 * (after[node] - before[node]) / elapsed for node in pids}, got
+    finally:
+        stop.set()
+        if watcher is not None:
+            watcher.__exit__()
+        if caller is not None:
+            caller.join(timeout=60)
+        os.killpg(bringup.pid, signal.SIGINT)
+        try:
+            bringup.wait(30)
+        except subprocess.TimeoutExpired:
+            os.killpg(bringup.pid, signal.SIGKILL)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--repeats", type=int, default=2)
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    out = Path("/tmp") / f"qddleg-bench-viz-{os.getpid()}"
+    print(f"bench_viz: {args.repeats} x {args.seconds:g} s per scenario, jumping every 4 s; "
+          f"load average {os.getloadavg()[0]:.2f}")
+    scenarios = (("no viz", False, False), ("viz, no client", True, False),
+                 ("viz, client", True, True))
+    results = {}
+    for label, viz, client in scenarios:
+        results[label] = [measure(args.seconds, viz, client, out) for _ in range(args.repeats)]
+    width = 16
+    print(f"\n% of one core, median (min - max) of {args.repeats} runs")
+    print(f"  {'process':<13}" + "".join(f"{label:>{width + 10}}" for label, _, _ in scenarios))
+    for node in (*NODES, "total"):
+        cells = []
+        for label, _, _ in scenarios:
+            runs = [cpu for cpu, _ in results[label]]
+            values = [sum(r.values()) if node == "total" else r.get(node, float("nan"))
+                      for r in runs]
+            if all(v != v for v in values):
+                cells.append(f"{'-':>{width + 10}}")
+                continue
+            cell = (f"{statistics.median(values):.1f} ({min(values):.1f} - "
+                    f"{max(values):.1f})")
+            cells.append(f"{cell:>{width + 10}}")
+        print(f"  {node:<13}" + "".join(cells))
+    rates = [got / args.seconds for _, got in results["viz, client"]]
+    print(f"\nclient received {statistics.median(rates):.0f} messages/s (median)")
+
+
+if __name__ == "__main__":
+    main()
