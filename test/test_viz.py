@@ -438,3 +438,14 @@ def test_viz_help_lists_its_parameters():
     for name in ("address", "port", "transform_rate_hz", "stream_rate_hz"):
         assert name in out
     assert Path(REPO / "config" / "viz.yaml").exists()
+
+
+def test_robot_description_and_the_viz_node_import_without_pybullet():
+    import subprocess
+    import sys
+
+    code = ("import sys, qddleg_core.robot_description, qddleg_core.live_view, "
+            "qddleg_ros.viz_node; assert 'pybullet' not in sys.modules, 'pybullet'")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            timeout=60, cwd=REPO)
+    assert result.returncode == 0, result.stderr
