@@ -26,8 +26,11 @@
   <exec_depend>python3-casadi-pip</exec_depend>
   <exec_depend>python3-pybullet-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- qddleg viz (the live view): the Foxglove SDK, pip (requirements.txt). -->
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-websockets</test_depend>
   <test_depend>ament_flake8</test_depend>
 
   <export>
