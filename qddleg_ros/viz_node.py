@@ -27,6 +27,9 @@ topic names (under ``--ros-args -r __ns:=/leg1`` they are ``/leg1/...``).
 
 Bad input never stops it: a message that does not fit the contract is counted, logged
 (throttled) and reported in ``/diagnostics``; its raw bytes are still forwarded as they came.
+A joint state or wrench is read only when its header stamp makes it due for sending (the
+thinning looks at the stamp first): a malformed one that falls between two sent ones is
+dropped unread.
 """
 
 from __future__ import annotations
@@ -52,7 +55,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from qddleg_core.leg import load_leg_description, resolve_leg_path
 from qddleg_core.live_view import PlanTracking, RateLimiter, ground_force_arrow
-from qddleg_core.recording.cdr import wrench_stamped_fields
+from qddleg_core.recording.cdr import header_stamp, wrench_stamped_fields
 from qddleg_core.recording.types import message_definition
 from qddleg_core.records import HealthStatus, LegState
 from qddleg_core.robot_description import frame_transforms, static_transforms
@@ -307,6 +310,15 @@ class VizNode(Node):
 
     def _on_joint_state(self, data: bytes) -> None:
         topic = names.JOINT_STATES_TOPIC
+        # thinned by the header stamp before anything else is read: at 1 kHz most states are
+        # neither sent nor turned into transforms
+        quick = header_stamp(data)
+        if quick is not None:
+            send = self._state_limit.due(quick)
+            transform = (names.VIZ_TRANSFORMS_CHANNEL in self._watched
+                         and self._transform_limit.due(quick))
+            if not (send or transform):
+                return
         try:
             state = leg_state_from_cdr(data)
         except MessageError as error:
@@ -315,7 +327,11 @@ class VizNode(Node):
             return
         self._state = state
         stamp = float(state.stamp_s)
-        if self._state_limit.due(stamp):
+        if quick is None:  # not plain CDR: thinned after reading it
+            send = self._state_limit.due(stamp)
+            transform = (names.VIZ_TRANSFORMS_CHANNEL in self._watched
+                         and self._transform_limit.due(stamp))
+        if send:
             self._forward(topic, data)
             if names.VIZ_TRACKING_CHANNEL in self._watched:
                 force_z = self._force_n[2] if self._force_n is not None else math.nan
@@ -323,7 +339,7 @@ class VizNode(Node):
                 self._channels[names.VIZ_TRACKING_CHANNEL].log(
                     {k: v for k, v in sample.items() if math.isfinite(v)})
                 self.forwarded[names.VIZ_TRACKING_CHANNEL] += 1
-        if names.VIZ_TRANSFORMS_CHANNEL in self._watched and self._transform_limit.due(stamp):
+        if transform:
             self._send_transforms(state)
 
     def _send_transforms(self, state: LegState) -> None:
@@ -346,6 +362,13 @@ class VizNode(Node):
 
     def _on_wrench(self, data: bytes) -> None:
         topic = names.WRENCH_TOPIC
+        quick = header_stamp(data)
+        if quick is not None:
+            send = self._wrench_limit.due(quick)
+            arrow = (names.VIZ_GROUND_FORCE_CHANNEL in self._watched
+                     and self._arrow_limit.due(quick))
+            if not (send or arrow):
+                return
         fields = wrench_stamped_fields(data)
         if fields is None:
             try:
@@ -364,9 +387,13 @@ class VizNode(Node):
             self._forward(topic, data)
             return
         self._force_n = force
-        if self._wrench_limit.due(stamp):
+        if quick is None:
+            send = self._wrench_limit.due(stamp)
+            arrow = (names.VIZ_GROUND_FORCE_CHANNEL in self._watched
+                     and self._arrow_limit.due(stamp))
+        if send:
             self._forward(topic, data)
-        if names.VIZ_GROUND_FORCE_CHANNEL in self._watched and self._arrow_limit.due(stamp):
+        if arrow:
             self._send_arrow(stamp, force)
 
     def _send_arrow(self, stamp_s: float, force: tuple[float, float, float]) -> None:

@@ -279,15 +279,18 @@ def test_viz_survives_bad_messages_and_serves_latched_ones_to_late_clients(
         # the viz subscribes to /joint_states once a client watches /tf: wait for the match
         assert spin_until(ros_node, lambda: ros_node.count_subscribers(
             names.JOINT_STATES_TOPIC) >= 1, 20.0), viz.output()
-        bad_state = leg_state_to_msg(LegState(1.0, np.zeros(3), np.zeros(3), np.zeros(3)))
-        bad_state.name = ["rail", "hip"]  # a joint missing
-        nan_state = leg_state_to_msg(LegState(1.0, np.array([0.1, math.nan, 1.0]),
-                                              np.zeros(3), np.zeros(3)))
-        nan_wrench = WrenchStamped()
-        nan_wrench.wrench.force.z = math.nan
         short_plan = JointTrajectory(joint_names=["rail", "hip", "knee"],
                                      points=[JointTrajectoryPoint(positions=[0.1, 0.0, 1.0])])
-        for _ in range(3):
+        for k in range(3):
+            # stamps 0.1 s apart: each is due for sending (the view reads only those)
+            bad_state = leg_state_to_msg(LegState(1.0 + 0.2 * k, np.zeros(3), np.zeros(3),
+                                                  np.zeros(3)))
+            bad_state.name = ["rail", "hip"]  # a joint missing
+            nan_state = leg_state_to_msg(LegState(1.1 + 0.2 * k, np.array([0.1, math.nan, 1.0]),
+                                                  np.zeros(3), np.zeros(3)))
+            nan_wrench = WrenchStamped()
+            nan_wrench.header.stamp.sec = k + 1
+            nan_wrench.wrench.force.z = math.nan
             pubs["state"].publish(bad_state)
             pubs["state"].publish(nan_state)
             pubs["state"].publish(b"\x00\x01\x00\x00\xff\xff\xff\x7f")  # not a JointState
@@ -315,8 +318,8 @@ def test_viz_survives_bad_messages_and_serves_latched_ones_to_late_clients(
                                 if k.startswith("rejected ")}
             return {}
 
-        # 9 bad joint states sent (best effort: one may be lost under load)
-        assert spin_until(ros_node, lambda: rejected().get("/joint_states", 0) >= 3
+        # 9 bad joint states sent (best effort: a few may be lost under load)
+        assert spin_until(ros_node, lambda: rejected().get("/joint_states", 0) >= 6
                           and rejected().get("/qddleg/wrench", 0) >= 1, 20.0), rejected()
     assert viz.alive(), viz.output()
     counts = rejected()

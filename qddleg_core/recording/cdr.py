@@ -36,6 +36,15 @@ def _header(data: bytes) -> tuple[float, int]:
     return sec + nanosec * 1e-9, 16 + length
 
 
+def header_stamp(data: bytes) -> float | None:
+    """The header stamp (s) of a message that starts with std_msgs/Header (JointState,
+    WrenchStamped, ...) in plain little-endian CDR, without reading the rest; else None."""
+    if not _little_endian_cdr(data):
+        return None
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    return sec + nanosec * 1e-9
+
+
 def wrench_stamped_fields(data: bytes) -> tuple[float, tuple[float, ...]] | None:
     """``(stamp_s, (fx, fy, fz, tx, ty, tz))`` of a geometry_msgs/WrenchStamped, or None."""
     try:
