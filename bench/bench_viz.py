@@ -11,7 +11,8 @@ every 4 s (as bench_cpu.py's "jumping"); after a warm-up the CPU time of each no
   topics);
 * ``viz, client``: a Foxglove client (test/foxglove_client.py) subscribed to every channel
   the shipped layout shows and the raw streams (joint states, wrench, transforms, arrow,
-  tracking, ...), at the default rates (transforms 60 Hz, streams 250 Hz).
+  tracking, ...), at the default rates (transforms 60 Hz, streams 250 Hz);
+* ``client, 1 kHz``: the same with ``stream_rate_hz`` 1000 (every state and wrench sent).
 
 Figures are percent of one core, median (min - max) of ``--repeats`` runs.
 
@@ -70,7 +71,8 @@ def _node_pids(bringup: subprocess.Popen[bytes]) -> dict[str, int]:
     return pids
 
 
-def measure(seconds: float, viz: bool, client: bool, out: Path) -> tuple[dict[str, float], int]:
+def measure(seconds: float, viz: bool, client: bool, out: Path,
+            stream_rate_hz: float | None = None) -> tuple[dict[str, float], int]:
     """Percent of one core per node over ``seconds``; and the messages the client got."""
     from foxglove_client import FoxgloveClient
 
@@ -84,6 +86,8 @@ def measure(seconds: float, viz: bool, client: bool, out: Path) -> tuple[dict[st
             f"force-logger:output_dir:={out}"]
     if viz:
         argv += ["--viz", "--set", f"viz:port:={port}"]
+        if stream_rate_hz is not None:
+            argv += ["--set", f"viz:stream_rate_hz:={stream_rate_hz}"]
     bringup = subprocess.Popen(argv, cwd=REPO, env=env, stdout=subprocess.DEVNULL,
                                stderr=subprocess.STDOUT, start_new_session=True)
     stop = threading.Event()
@@ -127,17 +131,19 @@ def main(argv: list[str] | None = None) -> None:
     out = Path("/tmp") / f"qddleg-bench-viz-{os.getpid()}"
     print(f"bench_viz: {args.repeats} x {args.seconds:g} s per scenario, jumping every 4 s; "
           f"load average {os.getloadavg()[0]:.2f}")
-    scenarios = (("no viz", False, False), ("viz, no client", True, False),
-                 ("viz, client", True, True))
+    scenarios = (("no viz", False, False, None), ("viz, no client", True, False, None),
+                 ("viz, client", True, True, None), ("client, 1 kHz", True, True, 1000.0))
     results = {}
-    for label, viz, client in scenarios:
-        results[label] = [measure(args.seconds, viz, client, out) for _ in range(args.repeats)]
+    for label, viz, client, rate in scenarios:
+        results[label] = [measure(args.seconds, viz, client, out, rate)
+                          for _ in range(args.repeats)]
     width = 16
     print(f"\n% of one core, median (min - max) of {args.repeats} runs")
-    print(f"  {'process':<13}" + "".join(f"{label:>{width + 10}}" for label, _, _ in scenarios))
+    print(f"  {'process':<13}" + "".join(f"{label:>{width + 10}}"
+                                         for label, *_ in scenarios))
     for node in (*NODES, "total"):
         cells = []
-        for label, _, _ in scenarios:
+        for label, *_ in scenarios:
             runs = [cpu for cpu, _ in results[label]]
             values = [sum(r.values()) if node == "total" else r.get(node, float("nan"))
                       for r in runs]
@@ -148,8 +154,10 @@ def main(argv: list[str] | None = None) -> None:
                     f"{max(values):.1f})")
             cells.append(f"{cell:>{width + 10}}")
         print(f"  {node:<13}" + "".join(cells))
-    rates = [got / args.seconds for _, got in results["viz, client"]]
-    print(f"\nclient received {statistics.median(rates):.0f} messages/s (median)")
+    for label in ("viz, client", "client, 1 kHz"):
+        rates = [got / args.seconds for _, got in results[label]]
+        print(f"{label}: the client received {statistics.median(rates):.0f} messages/s "
+              "(median)")
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from qddleg_core.leg import load_leg_description, resolve_leg_path
-from qddleg_core.live_view import PlanTracking, ground_force_arrow
+from qddleg_core.live_view import PlanTracking, RateLimiter, ground_force_arrow
 from qddleg_core.records import LegState
 from qddleg_core.robot_description import (
     RAIL_VISUAL_HEIGHT_M,
@@ -69,7 +69,7 @@ def _multiply(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float,
 
 
 def draw(bag: Path, out: Path, leg_name: str = "leg_knee_extensor.yaml",
-         arrow_m_per_n: float = 0.005) -> dict[str, float]:
+         arrow_m_per_n: float = 0.005, stream_rate_hz: float = 250.0) -> dict[str, float]:
     """Write the figure; returns what it shows (push start, apex, peak force)."""
     import matplotlib
 
@@ -95,8 +95,10 @@ def draw(bag: Path, out: Path, leg_name: str = "leg_knee_extensor.yaml",
     tracking.set_plan(plan)
     tracking.set_push_start(push)
     window = (streams.state_t >= push - 0.3) & (streams.state_t <= push + 1.2)
+    limiter = RateLimiter(stream_rate_hz)  # what the node sends of the 1 kHz stream
     samples = [tracking.sample(LegState(t, position[k], np.zeros(3), effort[k]), force_z[k])
-               for k, t in zip(np.flatnonzero(window), streams.state_t[window])]
+               for k, t in zip(np.flatnonzero(window), streams.state_t[window])
+               if limiter.due(float(t))]
     t_rel = np.array([s["stamp_s"] for s in samples]) - push
 
     fig = plt.figure(figsize=(13, 7.5))
@@ -153,6 +155,7 @@ def draw(bag: Path, out: Path, leg_name: str = "leg_knee_extensor.yaml",
     def column(key: str) -> np.ndarray:
         return np.array([s.get(key, np.nan) for s in samples])
 
+    push_off_window = (-0.03, plan.stance_time_s + 0.05)
     panels = [
         ("Vertical ground force vs plan", "N",
          [("force_z_n", "F_z measured", "#d62728", "-"),
@@ -168,15 +171,26 @@ def draw(bag: Path, out: Path, leg_name: str = "leg_knee_extensor.yaml",
     ]
     for row, (title, unit, series) in enumerate(panels):
         axis = fig.add_subplot(grid[row, 1])
+        zoomed = row < 2  # force and torques: the push-off; the height: the whole jump
         for key, label, color, style in series:
-            axis.plot(t_rel, column(key), style, color=color, lw=1.4, label=label)
+            axis.plot(t_rel, column(key), style, color=color, lw=1.6 if style == "-" else 1.2,
+                      label=label, marker="." if zoomed and style == "-" else None,
+                      markersize=3)
         axis.axvspan(0.0, plan.stance_time_s, color="0.9", zorder=0)
-        axis.set_title(f"Plot panel: {title} (/qddleg/viz/tracking)", fontsize=10)
+        if zoomed:
+            axis.set_xlim(*push_off_window)
+            inside = (t_rel >= push_off_window[0]) & (t_rel <= push_off_window[1])
+            shown = np.concatenate([column(key)[inside] for key, *_ in series])
+            low, high = np.nanmin(shown), np.nanmax(shown)
+            axis.set_ylim(low - 0.1 * (high - low), high + 0.15 * (high - low))
+        scope = "the push-off" if zoomed else "the whole jump"
+        axis.set_title(f"Plot panel: {title}, {scope} (/qddleg/viz/tracking)", fontsize=10)
         axis.set_ylabel(unit)
         axis.grid(alpha=0.3)
         axis.legend(fontsize=8, loc="upper right")
-    axis.set_xlabel("time from the controller's push-off start (s)")
-    fig.suptitle(f"qddleg viz: what the Foxglove layout shows during a jump ({bag.name})")
+    axis.set_xlabel("time from the controller's push-off start (s); grey: the plan's stance")
+    fig.suptitle("qddleg viz: what the Foxglove layout shows during a jump (recorded jump "
+                 f"{bag.name}, the states thinned to the view's {stream_rate_hz:g} Hz)")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=100)
@@ -193,9 +207,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("docs/figures/live_view.png"))
     parser.add_argument("--leg", default="leg_knee_extensor.yaml")
     parser.add_argument("--arrow-m-per-n", type=float, default=0.005)
+    parser.add_argument("--stream-rate-hz", type=float, default=250.0,
+                        help="the view's stream_rate_hz (the plots' sample rate)")
     args = parser.parse_args(list(sys.argv if argv is None else argv)[1:])
     try:
-        shown = draw(args.bag, args.out, args.leg, args.arrow_m_per_n)
+        shown = draw(args.bag, args.out, args.leg, args.arrow_m_per_n, args.stream_rate_hz)
     except (ValueError, OSError) as error:
         print(f"viz_figure: {error}", file=sys.stderr)
         return 1
