@@ -452,3 +452,49 @@ def test_robot_description_and_the_viz_node_import_without_pybullet():
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             timeout=60, cwd=REPO)
     assert result.returncode == 0, result.stderr
+
+
+def test_viz_figure_draws_a_recorded_jump(tmp_path):
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+    from test_recording import serialize
+
+    from qddleg_core.recording import BagRecorder, TopicSpec
+    from qddleg_msgs_py.conversions import jump_plan_to_msg, time_to_msg
+    from qddleg_ros.tools.viz_figure import draw
+
+    plan = _plan()
+    recorder = BagRecorder(tmp_path / "bags")
+    for topic, msgtype in (("/qddleg/wrench", "geometry_msgs/msg/WrenchStamped"),
+                           ("/joint_states", "sensor_msgs/msg/JointState"),
+                           ("/qddleg/jump_plan", "trajectory_msgs/msg/JointTrajectory"),
+                           ("/qddleg/jump_plan_info", "std_msgs/msg/String"),
+                           ("/qddleg/controller_state", "std_msgs/msg/String")):
+        recorder.add_topic(TopicSpec(topic, msgtype))
+    bag = recorder.start()
+    # rosbags' serializer for the trajectory (rclpy's adds stray bytes, test_recording.py)
+    recorder.write("/qddleg/jump_plan", 1, serialize(jump_plan_to_msg(plan, 1.0),
+                                                     "trajectory_msgs/msg/JointTrajectory"))
+    recorder.write("/qddleg/controller_state", 2,
+                   serialize_message(String(data='{"phase": "push_off", "push_start": 2.0}')))
+    q_hip, q_knee = -1.9, 2.4
+    for k in range(1600):  # 1.6 s at 1 kHz; the hip rises 0.3 m in flight after 2.2 s
+        t = 1.7 + k * 1e-3
+        z = 0.1 + (0.3 * math.sin(math.pi * (t - 2.2) / 0.5) if 2.2 <= t <= 2.7 else 0.0)
+        force = 100.0 if 2.0 <= t <= 2.2 else (0.0 if 2.2 < t < 2.7 else 6.5)
+        state = JointState(name=["rail", "hip", "knee"], position=[z, q_hip, q_knee],
+                           velocity=[0.0] * 3, effort=[0.0, -0.1, 3.0])
+        state.header.stamp = time_to_msg(t)
+        wrench = WrenchStamped()
+        wrench.header.stamp = time_to_msg(t)
+        wrench.wrench.force.z = force
+        recorder.write("/joint_states", 10 + k, serialize_message(state))
+        recorder.write("/qddleg/wrench", 10 + k, serialize_message(wrench))
+    recorder.stop()
+    shown = draw(bag, tmp_path / "live_view.png")
+    assert (tmp_path / "live_view.png").stat().st_size > 20_000
+    assert shown["push_start_s"] == 2.0
+    assert shown["apex_m"] == pytest.approx(0.4, abs=1e-4)
+    assert shown["peak_force_n"] == 100.0
