@@ -322,6 +322,11 @@ def test_viz_survives_bad_messages_and_serves_latched_ones_to_late_clients(
         assert spin_until(ros_node, lambda: rejected().get("/joint_states", 0) >= 6
                           and rejected().get("/qddleg/wrench", 0) >= 1, 20.0), rejected()
     assert viz.alive(), viz.output()
+    # the client gone, the view drops the streams it read for it; the latched topics stay
+    assert spin_until(ros_node, lambda: ros_node.count_subscribers(
+        names.JOINT_STATES_TOPIC) == 0 and ros_node.count_subscribers(names.WRENCH_TOPIC) == 0,
+        20.0), viz.output()
+    assert ros_node.count_subscribers(names.JUMP_PLAN_TOPIC) >= 1
     counts = rejected()
     # the wrench and controller-state subscriptions exist only for channels a client
     # watches (ground force: wrench; nobody watched the tracking: no controller state)
