@@ -19,6 +19,13 @@ Serves (``foxglove-sdk``, protocol ``foxglove.websocket.v1``) on ``address``:``p
   the plan's at the same time from the controller's push-off start
   (:class:`qddleg_core.live_view.PlanTracking`), at ``stream_rate_hz``.
 
+Time: every message is logged on the bridge's clock (the stamp of a stamped message, else the
+newest joint-state stamp; the wall clock before the first) and the server advertises the
+``time`` capability and broadcasts that clock at ``transform_rate_hz``, so Foxglove's current
+time is the bridge's -- the simulated time of the pybullet stand in both timings, as
+foxglove_bridge does with ``use_sim_time`` -- and the 3D panel finds the transforms of the
+time it draws.
+
 Costs little: a ROS topic is subscribed only while a Foxglove client subscribes to a channel
 that needs it (the latched plan, plan info and robot description always, to hand them to a
 client that comes later); the state streams are read best effort (a slow viewer never makes the
@@ -188,6 +195,7 @@ class VizNode(Node):
         super().__init__("viz")
         import foxglove
         from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
+        from foxglove.websocket import Capability
 
         try:
             values = declare_parameters(self, PARAMETERS)
@@ -227,7 +235,7 @@ class VizNode(Node):
         try:
             self._server = foxglove.start_server(
                 name="qddleg", host=address, port=port, context=self._foxglove_context,
-                server_listener=self._listener,
+                server_listener=self._listener, capabilities=[Capability.Time],
             )
         except Exception as error:  # noqa: BLE001 - the SDK's error for a taken port, a bad address
             raise ValueError(f"cannot serve on {address}:{port}: {error}") from None
@@ -237,6 +245,8 @@ class VizNode(Node):
         self._watched: set[str] = set()  # channels with a client
         self._latest: dict[str, bytes] = {}  # latched topic -> its last bytes
         self._state: LegState | None = None
+        self._clock_ns: int | None = None  # the bridge's clock: the newest joint-state stamp
+        self._time_limit = RateLimiter(float(values["transform_rate_hz"]))
         self._force_n: tuple[float, float, float] | None = None
         self._tracking = PlanTracking()
         self._pairing = PlanPairing()
@@ -275,11 +285,13 @@ class VizNode(Node):
 
         return forward
 
-    def _forward(self, key: str, data: bytes, latched: bool = False) -> None:
+    def _forward(self, key: str, data: bytes, latched: bool = False,
+                 log_time_ns: int | None = None) -> None:
         if latched:
             self._latest[key] = data
         if key in self._watched:
-            self._channels[key].log(data)
+            self._channels[key].log(
+                data, log_time=self._clock_ns if log_time_ns is None else log_time_ns)
             self.forwarded[key] += 1
 
     def _reconcile(self) -> None:
@@ -297,7 +309,7 @@ class VizNode(Node):
         for channel_id in fresh_ids:
             key = self._name_of_id.get(channel_id)
             if key in self._latest:
-                self._channels[key].log(self._latest[key])
+                self._channels[key].log(self._latest[key], log_time=self._clock_ns)
                 self.forwarded[key] += 1
 
     # --- callbacks ---------------------------------------------------------------------
@@ -327,6 +339,9 @@ class VizNode(Node):
             return
         self._state = state
         stamp = float(state.stamp_s)
+        self._clock_ns = _nanoseconds(stamp)
+        if self._time_limit.due(stamp):  # the clients' current time: the bridge's clock
+            self._server.broadcast_time(self._clock_ns)
         if quick is None:  # not plain CDR: thinned after reading it
             send = self._state_limit.due(stamp)
             transform = (names.VIZ_TRANSFORMS_CHANNEL in self._watched
@@ -337,7 +352,8 @@ class VizNode(Node):
                 force_z = self._force_n[2] if self._force_n is not None else math.nan
                 sample = self._tracking.sample(state, force_z)
                 self._channels[names.VIZ_TRACKING_CHANNEL].log(
-                    {k: v for k, v in sample.items() if math.isfinite(v)})
+                    {k: v for k, v in sample.items() if math.isfinite(v)},
+                    log_time=self._clock_ns)
                 self.forwarded[names.VIZ_TRACKING_CHANNEL] += 1
         if transform:
             self._send_transforms(state)
@@ -357,7 +373,8 @@ class VizNode(Node):
             )
             for t in static_transforms(self.leg) + frame_transforms(self.leg, rail, q_hip, q_knee)
         ]
-        self._channels[names.VIZ_TRANSFORMS_CHANNEL].log(FrameTransforms(transforms=transforms))
+        self._channels[names.VIZ_TRANSFORMS_CHANNEL].log(
+            FrameTransforms(transforms=transforms), log_time=_nanoseconds(float(state.stamp_s)))
         self.forwarded[names.VIZ_TRANSFORMS_CHANNEL] += 1
 
     def _on_wrench(self, data: bytes) -> None:
@@ -392,7 +409,7 @@ class VizNode(Node):
             arrow = (names.VIZ_GROUND_FORCE_CHANNEL in self._watched
                      and self._arrow_limit.due(stamp))
         if send:
-            self._forward(topic, data)
+            self._forward(topic, data, log_time_ns=_nanoseconds(stamp))
         if arrow:
             self._send_arrow(stamp, force)
 
@@ -428,7 +445,8 @@ class VizNode(Node):
                 color=Color(r=0.85, g=0.1, b=0.1, a=1.0)))
         entity = SceneEntity(timestamp=_timestamp(stamp_s), frame_id=GROUND_FRAME,
                              id="ground_force", arrows=arrows)
-        self._channels[names.VIZ_GROUND_FORCE_CHANNEL].log(SceneUpdate(entities=[entity]))
+        self._channels[names.VIZ_GROUND_FORCE_CHANNEL].log(
+            SceneUpdate(entities=[entity]), log_time=_nanoseconds(stamp_s))
         self.forwarded[names.VIZ_GROUND_FORCE_CHANNEL] += 1
 
     def _on_plan(self, data: bytes) -> None:
@@ -473,6 +491,7 @@ class VizNode(Node):
         del parameters
         values = parameter_values(self, PARAMETERS)
         self._transform_limit.set_rate(float(values["transform_rate_hz"]))
+        self._time_limit.set_rate(float(values["transform_rate_hz"]))
         self._arrow_limit.set_rate(float(values["transform_rate_hz"]))
         self._state_limit.set_rate(float(values["stream_rate_hz"]))
         self._wrench_limit.set_rate(float(values["stream_rate_hz"]))
@@ -503,6 +522,11 @@ class VizNode(Node):
         server = getattr(self, "_server", None)
         if server is not None:
             server.stop()
+
+
+def _nanoseconds(stamp_s: float) -> int:
+    """A stamp (s) as a non-negative nanosecond count (a log time)."""
+    return max(0, int(round(stamp_s * 1e9)))
 
 
 def _timestamp(stamp_s: float) -> Any:

@@ -4,7 +4,8 @@ It speaks the protocol as the Foxglove app does: subprotocol ``foxglove.sdk.v1``
 name of the ``foxglove.websocket.v1`` protocol, identical on the wire; both are offered),
 JSON ``serverInfo`` / ``advertise`` from the server, a JSON ``subscribe`` from the client, then
 binary message frames: opcode ``0x01``, ``uint32`` subscription id, ``uint64`` log time (ns),
-the payload (all little endian).
+the payload (all little endian); and time frames (opcode ``0x02``, ``uint64`` ns) of a server
+with the ``time`` capability.
 
 Protobuf payloads (the ``foxglove.*`` well-known schemas) are decoded by
 :func:`decode_protobuf` with the message layout read from the ``FileDescriptorSet`` the server
@@ -26,6 +27,7 @@ import websockets
 
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 MESSAGE_DATA_OPCODE = 0x01
+TIME_OPCODE = 0x02
 
 
 @dataclass
@@ -36,6 +38,8 @@ class Received:
     messages: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)
     server_info: dict[str, Any] = field(default_factory=dict)
     protocol: str | None = None
+    times_ns: list[int] = field(default_factory=list)
+    """The server's time broadcasts (opcode 0x02, uint64 ns)."""
 
 
 class FoxgloveClient:
@@ -118,6 +122,10 @@ class FoxgloveClient:
                             await ws.send(json.dumps(
                                 {"op": "subscribe", "subscriptions": subscriptions}))
                             self.subscribed.set()
+                    continue
+                if frame[0] == TIME_OPCODE:
+                    with self.lock:
+                        self.received.times_ns.append(struct.unpack_from("<Q", frame, 1)[0])
                     continue
                 if frame[0] != MESSAGE_DATA_OPCODE:
                     continue

@@ -374,13 +374,19 @@ def test_viz_shows_the_stand_jumping_with_transforms_from_the_kinematics(tmp_pat
     push_forces = [w.wrench.force.z for w in wrenches if push <= stamp(w.header) <= push + 0.3]
     assert max(push_forces) > 2.0 * weight  # the push-off is in the stream
 
+    # on the bridge's clock: the server's time and every log time follow the stamps
+    assert "time" in client.received.server_info["capabilities"]
+    times = np.array(client.received.times_ns) * 1e-9
+    assert len(times) > 20 and np.all(np.diff(times) >= 0)
+    assert times[-1] == pytest.approx(max(states), abs=0.1)
     layouts = message_layouts(client.schema_bytes("/tf"))
     checked = 0
     heights = []
-    for _, payload in client.messages("/tf"):
+    for log_time, payload in client.messages("/tf"):
         transforms = decode_protobuf(payload, ".foxglove.FrameTransforms", layouts)["transforms"]
         ts = transforms[0]["timestamp"]
         key = round(ts.get("seconds", 0) + ts.get("nanos", 0) * 1e-9, 6)
+        assert log_time == pytest.approx(key * 1e9, abs=1000)
         if key not in states:
             continue  # a state the stream thinning left out (transforms run at their own rate)
         rail, q_hip, q_knee = states[key]
