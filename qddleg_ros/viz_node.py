@@ -27,8 +27,9 @@ foxglove_bridge does with ``use_sim_time`` -- and the 3D panel finds the transfo
 time it draws.
 
 Costs little: a ROS topic is subscribed only while a Foxglove client subscribes to a channel
-that needs it (the latched plan, plan info and robot description always, to hand them to a
-client that comes later); the state streams are read best effort (a slow viewer never makes the
+that needs it (the joint states while a client watches anything: they carry the clock; the
+latched plan, plan info and robot description always, to hand them to a client that comes
+later); the state streams are read best effort (a slow viewer never makes the
 bridge repair samples); what is sent is thinned by stamp. Channel names are the node's resolved
 topic names (under ``--ros-args -r __ns:=/leg1`` they are ``/leg1/...``).
 
@@ -125,14 +126,13 @@ class Forwarded:
     msgtype: str
     qos: QoSProfile
     latched: bool = False
-    thinned: bool = False
 
 
 FORWARDED: tuple[Forwarded, ...] = (
     Forwarded(names.JOINT_STATES_TOPIC, JointState, "sensor_msgs/msg/JointState",
-              qos.REALTIME_STATE_INPUT_QOS, thinned=True),
+              qos.REALTIME_STATE_INPUT_QOS),
     Forwarded(names.WRENCH_TOPIC, WrenchStamped, "geometry_msgs/msg/WrenchStamped",
-              qos.REALTIME_STATE_INPUT_QOS, thinned=True),
+              qos.REALTIME_STATE_INPUT_QOS),
     Forwarded(names.JOINT_TRAJECTORY_TOPIC, JointTrajectory,
               "trajectory_msgs/msg/JointTrajectory", qos.STATUS_QOS),
     Forwarded(names.JUMP_PLAN_TOPIC, JointTrajectory, "trajectory_msgs/msg/JointTrajectory",
@@ -300,8 +300,10 @@ class VizNode(Node):
         watched_ids, fresh_ids = self._listener.take()
         self._watched = {self._name_of_id[i] for i in watched_ids if i in self._name_of_id}
         for spec in FORWARDED:
+            # the joint states whenever a client watches anything: they carry the clock
             wanted = spec.latched or spec.topic in self._watched or any(
-                channel in self._watched for channel in NEEDED_BY.get(spec.topic, ()))
+                channel in self._watched for channel in NEEDED_BY.get(spec.topic, ())) or (
+                spec.topic == names.JOINT_STATES_TOPIC and bool(self._watched))
             if wanted and spec.topic not in self._ros_subscriptions:
                 self._subscribe(spec)
             elif not wanted and spec.topic in self._ros_subscriptions:
