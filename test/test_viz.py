@@ -211,14 +211,25 @@ def test_bringup_viz_adds_the_live_view_with_the_leg():
 # --- the nodes ------------------------------------------------------------------------------
 
 
-def test_bridge_latches_the_urdf_on_robot_description(start_node, ros_node):
+BRIDGES = {
+    "sim-bridge": (("-p", "backend:=fake", "-p", "leg_description:=leg_knee_extensor.yaml"),
+                   "sim_bridge: backend fake", "leg_knee_extensor.yaml"),
+    # simulated MIT drives on the virtual bus, no F/T sensor (test_hardware_bridge.py)
+    "hardware-bridge": (("--params-file", "config/hardware_bridge_sim.yaml",
+                         "-p", "netft_enabled:=false"),
+                        "hardware_bridge: backend hardware", "leg.yaml"),
+}
+
+
+@pytest.mark.parametrize("bridge_name", sorted(BRIDGES))
+def test_bridge_latches_the_urdf_on_robot_description(start_node, ros_node, bridge_name):
     from std_msgs.msg import String
 
     from qddleg_msgs_py import qos
 
-    bridge = start_node("sim-bridge", "--ros-args", "-p", "backend:=fake",
-                        "-p", "leg_description:=leg_knee_extensor.yaml")
-    assert wait_for(lambda: "sim_bridge: backend fake" in bridge.output(), 30.0), bridge.output()
+    args, started, leg_file = BRIDGES[bridge_name]
+    bridge = start_node(bridge_name, "--ros-args", *args)
+    assert wait_for(lambda: started in bridge.output(), 30.0), bridge.output()
     time.sleep(0.5)  # published well before this subscriber exists: latched
     received: list[str] = []
     ros_node.create_subscription(String, names.ROBOT_DESCRIPTION_TOPIC,
@@ -228,7 +239,8 @@ def test_bridge_latches_the_urdf_on_robot_description(start_node, ros_node):
     root = ET.fromstring(received[0])
     joints = {j.get("name"): j.get("type") for j in root.findall("joint")}
     assert joints["rail"] == "prismatic" and joints["hip"] == joints["knee"] == "revolute"
-    assert received[0] == leg_urdf(LEG)  # the model of the leg the bridge runs
+    # the model of the leg the bridge runs
+    assert received[0] == leg_urdf(load_leg_description(config_path(leg_file)))
     assert bridge.alive()
 
 
