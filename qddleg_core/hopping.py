@@ -65,7 +65,9 @@ def hop_apexes(
     return apexes, flights
 
 
-def apex_pairs(apexes: Sequence[float] | FloatArray, skip: int = 0) -> tuple[FloatArray, FloatArray]:
+def apex_pairs(
+    apexes: Sequence[float] | FloatArray, skip: int = 0
+) -> tuple[FloatArray, FloatArray]:
     """``(x_n, x_{n+1})`` for consecutive apexes from hop ``skip`` on (NaN hops dropped)."""
     values = np.asarray(apexes, dtype=float)[int(skip):]
     x, y = values[:-1], values[1:]
