@@ -34,3 +34,16 @@ controller:
     contact_samples: 2
     touchdown_clearance_m: 0.003
     plan_torque_tolerance: 0.005
+    # hopping: /qddleg/hop (std_srvs/Trigger), `qddleg hop` (docs/controller.md "Hopping")
+    hop_strategy: impedance     # impedance: the stability study's impedance-plus-thrust law
+                                # (thesis ch. 3) | optimised: the plan's push-off every hop
+    hop_count: 20               # hops (take-offs) per request; then land and stand
+    hop_apex_m: 0.3             # commanded apex of the carriage (m)
+    hop_height_m: 0.2           # hip height of the pose the hopping PD holds, every phase (m)
+    hop_kp: [30.0, 30.0]        # hopping stance stiffness (N m/rad): the leg's spring
+    hop_kd: [0.05, 0.05]        # hopping stance damping (N m s/rad)
+    hop_thrust_n: 0.0           # decompression thrust (N, through J^T at the bottom pose);
+                                # 0 = energy estimate; `qddleg hop` sets the shot stand's value
+    hop_apex_gain_n_per_m: 300.0  # thrust += gain (apex - previous apex); 0 = the plain law
+    hop_thrust_max_n: 60.0      # thrust bound (N)
+    hop_start_apex_m: 0.0       # first hop's aim (m; 0 = hop_apex_m): a perturbed start

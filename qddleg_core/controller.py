@@ -54,6 +54,7 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import NDArray
 
+from qddleg_core import GRAVITY_M_S2
 from qddleg_core.backend import DriveLaw
 from qddleg_core.contact import ContactConfig, ContactDetector, foot_on_ground
 from qddleg_core.errors import ConfigError
@@ -79,9 +80,14 @@ class Phase(StrEnum):
     FLIGHT = "flight"
     LANDING = "landing"
     STAND = "stand"
+    HOP_THRUST = "hop_thrust"
+    HOP_FLIGHT = "hop_flight"
+    HOP_COMPRESSION = "hop_compression"
 
 
-JUMPING_PHASES = (Phase.CROUCH, Phase.PUSH_OFF, Phase.FLIGHT, Phase.LANDING)
+HOPPING_PHASES = (Phase.HOP_THRUST, Phase.HOP_FLIGHT, Phase.HOP_COMPRESSION)
+JUMPING_PHASES = (Phase.CROUCH, Phase.PUSH_OFF, Phase.FLIGHT, Phase.LANDING, *HOPPING_PHASES)
+HOP_STRATEGIES = ("impedance", "optimised")
 
 
 class CommandMode(StrEnum):
@@ -109,6 +115,8 @@ GAIN_FIELDS = (
     "landing_kp_nm_per_rad",
     "landing_kd_nm_s_per_rad",
     "damping_kd_nm_s_per_rad",
+    "hop_kp_nm_per_rad",
+    "hop_kd_nm_s_per_rad",
 )
 
 
@@ -156,6 +164,21 @@ class ControllerConfig:
         plan_kinematic_tolerance_m: Allowed mismatch of the plan's z and q (forward kinematics).
         gravity_support: Whether stance phases add the standing torque.
         wrench_timeout_s: A wrench older than this (state time) is not used (kinematics then).
+        hop_strategy: ``impedance`` (the stability study's impedance-plus-thrust law, thesis
+            chapter 3) or ``optimised`` (the loaded plan's push-off every hop, from the stand).
+        hop_count: Hops of one ``hop`` request (take-offs); then land and stand.
+        hop_apex_m: Commanded apex of the carriage (m; the apex feedback's reference).
+        hop_height_m: Hip height of the pose the hopping PD holds in every phase (m).
+        hop_kp_nm_per_rad: Stance stiffness of the hopping law (compression and thrust).
+        hop_kd_nm_s_per_rad: Stance damping of the hopping law.
+        hop_thrust_n: Vertical thrust force of the decompression (N), through ``J^T`` at the
+            bottom pose; 0: estimated from the energy the commanded apex needs.
+        hop_apex_gain_n_per_m: Apex feedback: each hop's thrust is ``hop_thrust_n + gain
+            (hop_apex_m - previous apex)`` (0: the plain chapter 3 law).
+        hop_thrust_max_n: Upper bound of the thrust force (N).
+        hop_start_apex_m: The apex the first hop (from the stand) aims at (m; 0: the
+            commanded apex). Another value starts the run perturbed: its decay is what the
+            fitted return map sees.
     """
 
     command_mode: str = "impedance"
@@ -190,12 +213,33 @@ class ControllerConfig:
     plan_kinematic_tolerance_m: float = 0.005
     gravity_support: bool = True
     wrench_timeout_s: float = 0.05
+    hop_strategy: str = "impedance"
+    hop_count: int = 20
+    hop_apex_m: float = 0.3
+    hop_height_m: float = 0.2
+    hop_kp_nm_per_rad: tuple[float, float] = (30.0, 30.0)
+    hop_kd_nm_s_per_rad: tuple[float, float] = (0.05, 0.05)
+    hop_thrust_n: float = 0.0
+    hop_apex_gain_n_per_m: float = 300.0
+    hop_thrust_max_n: float = 60.0
+    hop_start_apex_m: float = 0.0
 
     def __post_init__(self) -> None:
         if self.command_mode not in ("effort", "impedance"):
             raise ConfigError(
                 "command_mode", f"must be effort or impedance, got {self.command_mode!r}"
             )
+        if self.hop_strategy not in HOP_STRATEGIES:
+            raise ConfigError(
+                "hop_strategy", f"must be one of {HOP_STRATEGIES}, got {self.hop_strategy!r}"
+            )
+        try:
+            count_ok = float(self.hop_count).is_integer() and self.hop_count >= 1
+        except (TypeError, ValueError, OverflowError):
+            count_ok = False
+        if not count_ok:
+            raise ConfigError("hop_count", f"must be an integer >= 1, got {self.hop_count!r}")
+        object.__setattr__(self, "hop_count", int(self.hop_count))
         for name in GAIN_FIELDS:
             object.__setattr__(self, name, _pair(name, getattr(self, name)))
         for name in (
@@ -211,6 +255,9 @@ class ControllerConfig:
             "max_flight_time_s",
             "take_off_timeout_s",
             "wrench_timeout_s",
+            "hop_apex_m",
+            "hop_height_m",
+            "hop_thrust_max_n",
         ):
             value = float(getattr(self, name))
             if not math.isfinite(value) or value <= 0.0:
@@ -223,6 +270,9 @@ class ControllerConfig:
             "plan_torque_tolerance",
             "plan_speed_tolerance",
             "plan_kinematic_tolerance_m",
+            "hop_thrust_n",
+            "hop_apex_gain_n_per_m",
+            "hop_start_apex_m",
         ):
             value = float(getattr(self, name))
             if not math.isfinite(value) or value < 0.0:
@@ -480,6 +530,17 @@ class JumpController:
         self._still_since_s: float | None = None
         self._last_state: LegState | None = None
         self._wrench_stamp_s = -math.inf
+        self._pending_hop = False
+        self.hops = 0
+        """Take-offs of the current (or last) hopping run."""
+        self.hop_apexes: list[tuple[float, float]] = []
+        """``(stamp_s, apex_m)`` of every hop of the current (or last) run, as the controller
+        saw it (the largest rail position of the flight)."""
+        self.hop_thrusts_n: list[float] = []
+        """The thrust force of every decompression of the current (or last) run (N)."""
+        self._hops_left = 0
+        self._flight_apex_m = -math.inf
+        self._apex_seen = False
 
     # --- configuration ------------------------------------------------------------------
 
@@ -628,6 +689,83 @@ class JumpController:
             return "leg is not standing still yet (wait for the stand pose)"
         return None
 
+    def hop_refusal(self) -> str | None:
+        """Why hopping cannot start now (None if it can)."""
+        config = self.config
+        if config.hop_strategy == "optimised":
+            reason = self.jump_refusal()
+            return f"{reason} (hop_strategy optimised)" if reason else None
+        if self.phase == Phase.DISABLED:
+            return "controller disabled (call /qddleg/enable)"
+        if self.phase == Phase.DAMPING:
+            return f"controller in damping ({self.last_reason}); enable it again first"
+        if self.phase in JUMPING_PHASES:
+            return f"a jump is running (phase {self.phase.value})"
+        if self._pending_hop or self._pending_jump:
+            return "a jump is already requested"
+        if self.hop_pose() is None:
+            return (
+                f"hop_height_m {config.hop_height_m:g} m is out of this leg's reach "
+                f"({self.leg.thigh.length_m + self.leg.shank.length_m:g} m)"
+            )
+        if not self.is_standing():
+            return "leg is not standing still yet (wait for the stand pose)"
+        return None
+
+    def request_hop(self) -> tuple[bool, str]:
+        """Request ``hop_count`` hops with ``hop_strategy``; refused with a reason when not
+        possible. ``stop`` ends it (damping) in any phase."""
+        reason = self.hop_refusal()
+        if reason:
+            self.counters.refused_jumps += 1
+            self.counters.last_refusal = reason
+            return False, reason
+        config = self.config
+        if config.hop_strategy == "optimised":
+            self._hops_left = config.hop_count
+            self._reset_hop_record()
+            self._pending_jump = True
+            return True, f"hopping started: {config.hop_count} optimised push-offs"
+        self._pending_hop = True
+        return True, (
+            f"hopping started: {config.hop_count} hops to {config.hop_apex_m:g} m "
+            "(impedance-plus-thrust)"
+        )
+
+    def hop_pose(self) -> FloatArray | None:
+        """The pose the hopping PD holds: the hip ``hop_height_m`` above the foot."""
+        return self._pose_at(self.leg.foot_offset_x_m, self.config.hop_height_m)
+
+    def hop_thrust_n(self, bottom_height_m: float) -> float:
+        """The thrust force of the next decompression (N): ``hop_thrust_n`` (or, at 0, the
+        estimate ``M g (apex - z_bottom) / (hop_height - z_bottom)``, the work that lifts the
+        leg from the bottom to the apex done over the stroke to the nominal height) plus the
+        apex feedback on the previous apex, clipped to ``[0, hop_thrust_max_n]``."""
+        config = self.config
+        base = config.hop_thrust_n
+        if base <= 0.0:
+            stroke = max(config.hop_height_m - bottom_height_m, 0.01)
+            weight = self.leg.total_mass_kg * GRAVITY_M_S2
+            base = weight * (config.hop_apex_m - bottom_height_m) / stroke
+        previous = self.hop_apexes[-1][1] if self.hop_apexes else config.hop_apex_m
+        thrust = base + config.hop_apex_gain_n_per_m * (config.hop_apex_m - previous)
+        return float(min(max(thrust, 0.0), config.hop_thrust_max_n))
+
+    @property
+    def awaiting_apex(self) -> bool:
+        """In a hop's flight, the apex not yet seen (the carriage still rising)."""
+        return self.phase == Phase.HOP_FLIGHT and not self._apex_seen
+
+    def forget_flight_apex(self) -> None:
+        """The carriage was moved in flight (a test perturbation, the shooting of the return
+        map): the flight's apex is the largest rail position from the next state on."""
+        self._flight_apex_m = -math.inf
+
+    def _reset_hop_record(self) -> None:
+        self.hops = 0
+        self.hop_apexes = []
+        self.hop_thrusts_n = []
+
     def request_jump(self) -> tuple[bool, str]:
         """Request a jump with the loaded plan; refused with a reason when not possible."""
         reason = self.jump_refusal()
@@ -654,6 +792,8 @@ class JumpController:
             return False
         self.counters.faults += 1
         self._pending_jump = False
+        self._pending_hop = False
+        self._hops_left = 0
         self._set_phase(Phase.DAMPING, stamp_s, reason)
         return True
 
@@ -746,11 +886,15 @@ class JumpController:
         if self._pending_stop:
             self._pending_stop = False
             self._pending_jump = False
+            self._pending_hop = False
+            self._hops_left = 0
             self._set_phase(Phase.DAMPING, now, "stop requested")
         if self._pending_enable is not None:
             on, self._pending_enable = self._pending_enable, None
             if not on:
                 self._pending_jump = False
+                self._pending_hop = False
+                self._hops_left = 0
                 self._set_phase(Phase.DISABLED, now, "disable requested")
             elif self.phase not in JUMPING_PHASES:
                 q = np.asarray(state.position[1:3], dtype=float)
@@ -762,12 +906,22 @@ class JumpController:
             self._pending_jump = False
             if self.phase in (Phase.IDLE, Phase.STAND) and self.plan is not None:
                 self.counters.jumps += 1
+                if self._hops_left > 0:  # optimised hopping: one hop per push-off
+                    self._hops_left -= 1
+                    self.hops += 1
                 start = now + self.config.trajectory_lead_s
                 trajectory, push_offset = self._jump_trajectory(self.plan)
                 self._schedule(trajectory, start, on_receipt=False)
                 self._push_start_s = start + push_offset
                 self._take_off_s = None
                 self._set_phase(Phase.CROUCH, now, "jump requested")
+        if self._pending_hop:
+            self._pending_hop = False
+            if self.phase in (Phase.IDLE, Phase.STAND) and self.hop_pose() is not None:
+                self._reset_hop_record()
+                self._hops_left = self.config.hop_count
+                self.counters.jumps += 1
+                self._hop_start(state)
 
     # --- trajectories -------------------------------------------------------------------
 
@@ -1058,9 +1212,108 @@ class JumpController:
                 on_receipt=True,
             )
 
+    def _hop_hold(self, stamp_s: float, kp: Sequence[float], kd: Sequence[float],
+                  feedforward: FloatArray | None = None) -> None:
+        pose = self.hop_pose()
+        assert pose is not None  # checked when hopping was requested
+        torque = np.zeros(2) if feedforward is None else feedforward
+        self._schedule(SetpointTrajectory.hold(pose, kp, kd, torque), stamp_s, True)
+
+    def _hop_thrust(self, state: LegState, reason: str) -> None:
+        """Decompression: the hopping PD plus the thrust force through ``J^T`` at this pose."""
+        now = float(state.stamp_s)
+        thrust = self.hop_thrust_n(float(state.position[0]))
+        self.hop_thrusts_n.append(thrust)
+        q = np.asarray(state.position[1:3], dtype=float)
+        jacobian = foot_jacobian(q[0], q[1], self.leg.thigh.length_m, self.leg.shank.length_m)
+        feedforward = -jacobian.T @ np.array([0.0, thrust])
+        self._set_phase(Phase.HOP_THRUST, now, reason)
+        config = self.config
+        self._hop_hold(now, config.hop_kp_nm_per_rad, config.hop_kd_nm_s_per_rad, feedforward)
+
+    def hop_start_gain_scale(self, q: FloatArray, height_m: float) -> float:
+        """The first hop's stance gains, as a fraction of ``hop_kp``: from rest at the stand
+        height the hopping PD is a compressed spring (rest length ``hop_height_m``); its
+        energy ``K_z (hop_height - z)^2 / 2`` (``K_z`` the vertical stiffness ``[J^-T K
+        J^-1]_zz`` at the stand pose) is scaled to the ``M g (apex - z)`` the commanded apex
+        needs, so the first apex lands near it instead of the full spring's kick."""
+        config = self.config
+        jacobian = foot_jacobian(q[0], q[1], self.leg.thigh.length_m, self.leg.shank.length_m)
+        try:
+            inverse = np.linalg.inv(jacobian)
+        except np.linalg.LinAlgError:
+            return 1.0
+        stiffness = inverse.T @ np.diag(config.hop_kp_nm_per_rad) @ inverse
+        stroke = config.hop_height_m - height_m
+        spring_j = 0.5 * float(stiffness[1, 1]) * stroke * stroke
+        target = config.hop_start_apex_m if config.hop_start_apex_m > 0.0 else config.hop_apex_m
+        need_j = self.leg.total_mass_kg * GRAVITY_M_S2 * (target - height_m)
+        if spring_j <= 0.0 or need_j <= 0.0:
+            return 1.0
+        return float(min(max(need_j / spring_j, 0.05), 1.0))
+
+    def _hop_start(self, state: LegState) -> None:
+        """The first hop from the stand: the hopping PD (gains scaled by
+        :meth:`hop_start_gain_scale`), no thrust; then the hopping law."""
+        now = float(state.stamp_s)
+        config = self.config
+        q = np.asarray(state.position[1:3], dtype=float)
+        scale = self.hop_start_gain_scale(q, float(state.position[0]))
+        self._set_phase(Phase.HOP_THRUST, now, "hopping requested: the spring from the stand")
+        kp = [scale * k for k in config.hop_kp_nm_per_rad]
+        kd = [scale * k for k in config.hop_kd_nm_s_per_rad]
+        self._hop_hold(now, kp, kd)
+
+    def _advance_hopping(self, state: LegState) -> None:
+        """The impedance-plus-thrust hop: thrust -> flight (take-off) -> compression
+        (touch-down) -> thrust (bottom: the carriage turns upwards)."""
+        now = float(state.stamp_s)
+        config = self.config
+        in_contact = self.foot_in_contact(state)
+        if self.phase == Phase.HOP_THRUST:
+            if not in_contact:
+                self.hops += 1
+                self._hops_left -= 1
+                self._take_off_s = now
+                self._flight_apex_m = float(state.position[0])
+                self._apex_seen = False
+                self._set_phase(Phase.HOP_FLIGHT, now, f"hop {self.hops}: take-off")
+                self._hop_hold(now, config.flight_kp_nm_per_rad, config.flight_kd_nm_s_per_rad)
+            elif now - self._phase_start_s > config.take_off_timeout_s:
+                self._hops_left = 0
+                self._land(state, "no take-off: the thrust did not lift the leg")
+        elif self.phase == Phase.HOP_FLIGHT:
+            z = float(state.position[0])
+            if not self._apex_seen:
+                self._flight_apex_m = max(self._flight_apex_m, z)
+                if float(state.velocity[0]) <= 0.0:
+                    self._apex_seen = True
+                    self.hop_apexes.append((now, self._flight_apex_m))
+            assert self._take_off_s is not None
+            if now - self._take_off_s > config.max_flight_time_s:
+                self._fault(f"no touch-down within {config.max_flight_time_s} s", now)
+            elif now - self._take_off_s >= config.min_flight_time_s and in_contact:
+                if not self._apex_seen:  # touched down still rising: the highest sample
+                    self._apex_seen = True
+                    self.hop_apexes.append((now, self._flight_apex_m))
+                if self._hops_left <= 0:
+                    self._land(state, f"hopping done ({self.hops} hops): touch-down")
+                else:
+                    self._set_phase(Phase.HOP_COMPRESSION, now, "touch-down: compression")
+                    self._hop_hold(now, config.hop_kp_nm_per_rad, config.hop_kd_nm_s_per_rad)
+        elif self.phase == Phase.HOP_COMPRESSION:
+            if float(state.velocity[0]) >= 0.0:
+                self._hop_thrust(state, "bottom of the stance: thrust")
+            elif now - self._phase_start_s > config.take_off_timeout_s:
+                self._hops_left = 0
+                self._land(state, "compression did not end")
+
     def _advance_phase(self, state: LegState) -> None:
         now = float(state.stamp_s)
         config = self.config
+        if self.phase in HOPPING_PHASES:
+            self._advance_hopping(state)
+            return
         if self.phase == Phase.IDLE and self._reanchor and now >= self._player.end_s:
             qd = np.asarray(state.velocity[1:3], dtype=float)
             if float(np.max(np.abs(qd))) <= config.stand_velocity_tolerance_rad_s:
@@ -1103,5 +1356,7 @@ class JumpController:
                 self._still_since_s = now if self._still_since_s is None else self._still_since_s
                 if now - self._still_since_s >= config.settle_time_s:
                     self._set_phase(Phase.STAND, now, "settled after landing")
+                    if self._hops_left > 0 and self.plan is not None:
+                        self._pending_jump = True  # optimised hopping: the next push-off
             else:
                 self._still_since_s = None

@@ -21,6 +21,7 @@ CLOCK_TOPIC = "/clock"
 OPTIMISE_SERVICE = "/qddleg/optimise"
 JUMP_SERVICE = "/qddleg/jump"
 STOP_SERVICE = "/qddleg/stop"
+HOP_SERVICE = "/qddleg/hop"
 ENABLE_SERVICE = "/qddleg/enable"
 RESET_SERVICE = "/qddleg/reset"
 TARE_SERVICE = "/qddleg/tare"
@@ -46,6 +47,7 @@ __all__ = [
     "OPTIMISE_SERVICE",
     "JUMP_SERVICE",
     "STOP_SERVICE",
+    "HOP_SERVICE",
     "ENABLE_SERVICE",
     "RESET_SERVICE",
     "TARE_SERVICE",

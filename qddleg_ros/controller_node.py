@@ -57,7 +57,13 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from qddleg_core.clock import monotonic_s
-from qddleg_core.controller import ControllerConfig, JumpController, Phase, StepResult
+from qddleg_core.controller import (
+    HOP_STRATEGIES,
+    ControllerConfig,
+    JumpController,
+    Phase,
+    StepResult,
+)
 from qddleg_core.errors import ConfigError
 from qddleg_core.leg import load_leg_description, resolve_leg_path
 from qddleg_core.records import HealthStatus, LegState
@@ -152,6 +158,31 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
                   "relative tolerance of a plan's torques against the envelope (-)", 0.0, 0.2),
     ParameterSpec("diagnostics_rate_hz", 1.0, "diagnostics rate (Hz)", 0.1, 100.0,
                   read_only=True),
+    # hopping (/qddleg/hop; docs/controller.md "Hopping")
+    ParameterSpec("hop_strategy", _D.hop_strategy,
+                  "impedance (the stability study's impedance-plus-thrust law, thesis ch. 3) "
+                  "or optimised (the loaded plan's push-off every hop, from the stand)",
+                  choices=HOP_STRATEGIES),
+    ParameterSpec("hop_count", _D.hop_count, "hops (take-offs) per /qddleg/hop request", 1,
+                  1000000),
+    ParameterSpec("hop_apex_m", _D.hop_apex_m, "commanded apex of the carriage (m)", 0.01,
+                  10.0),
+    ParameterSpec("hop_height_m", _D.hop_height_m,
+                  "hip height of the pose the hopping PD holds (m)", 0.01, 10.0),
+    _gain("hop_kp", _D.hop_kp_nm_per_rad, "hopping stance stiffness (N m/rad)", 1e3),
+    _gain("hop_kd", _D.hop_kd_nm_s_per_rad, "hopping stance damping (N m s/rad)", 100.0),
+    ParameterSpec("hop_thrust_n", _D.hop_thrust_n,
+                  "decompression thrust force (N); 0 = estimated from the apex's energy "
+                  "(`qddleg hop` sets the one the shot stand predicts for hop_apex_m)",
+                  0.0, 1e4),
+    ParameterSpec("hop_apex_gain_n_per_m", _D.hop_apex_gain_n_per_m,
+                  "apex feedback: thrust += gain (hop_apex_m - previous apex) (N/m; 0 = the "
+                  "plain chapter 3 law)", 0.0, 1e6),
+    ParameterSpec("hop_thrust_max_n", _D.hop_thrust_max_n, "upper bound of the thrust (N)",
+                  0.0, 1e4),
+    ParameterSpec("hop_start_apex_m", _D.hop_start_apex_m,
+                  "apex the first hop from the stand aims at (m; 0 = hop_apex_m): a "
+                  "perturbed start for the return map", 0.0, 10.0),
 )
 
 CONFIG_FIELDS = {
@@ -173,6 +204,16 @@ CONFIG_FIELDS = {
     "touchdown_clearance_m": "touchdown_clearance_m",
     "plan_torque_tolerance": "plan_torque_tolerance",
     "rail_is_measured": "rail_is_measured",
+    "hop_strategy": "hop_strategy",
+    "hop_count": "hop_count",
+    "hop_apex_m": "hop_apex_m",
+    "hop_height_m": "hop_height_m",
+    "hop_kp": "hop_kp_nm_per_rad",
+    "hop_kd": "hop_kd_nm_s_per_rad",
+    "hop_thrust_n": "hop_thrust_n",
+    "hop_apex_gain_n_per_m": "hop_apex_gain_n_per_m",
+    "hop_thrust_max_n": "hop_thrust_max_n",
+    "hop_start_apex_m": "hop_start_apex_m",
 }
 
 
@@ -270,6 +311,7 @@ class ControllerNode(Node):
         )
         self.create_service(Trigger, names.JUMP_SERVICE, self._on_jump)
         self.create_service(Trigger, names.STOP_SERVICE, self._on_stop)
+        self.create_service(Trigger, names.HOP_SERVICE, self._on_hop)
         self.create_service(SetBool, names.ENABLE_SERVICE, self._on_enable)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -503,6 +545,18 @@ class ControllerNode(Node):
             self.get_logger().warning(f"jump refused: {response.message}")
         return response
 
+    def _on_hop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        with self._lock:
+            if not self._fresh():
+                response.success, response.message = False, "no fresh joint states"
+            else:
+                response.success, response.message = self.controller.request_hop()
+        if response.success:
+            self.get_logger().info(f"hop accepted: {response.message}")
+        else:
+            self.get_logger().warning(f"hop refused: {response.message}")
+        return response
+
     def _on_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         with self._lock:
             response.success, response.message = True, self.controller.stop()
@@ -550,6 +604,9 @@ class ControllerNode(Node):
             "command_mode": controller.config.command_mode,
             "push_start": push if math.isfinite(push) else None,
             "bridge": self._bridge,
+            "hops": controller.hops,
+            "hop_apex_last": controller.hop_apexes[-1][1] if controller.hop_apexes else None,
+            "hop_strategy": controller.config.hop_strategy,
         }
 
     def _log_transitions(self, result: StepResult | None) -> None:
