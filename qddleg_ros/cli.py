@@ -42,6 +42,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     ),
     "bringup": ("qddleg_ros.tools.bringup:main", "start a set of nodes (e.g. 'bringup sim')"),
     "jump": ("qddleg_ros.tools.jump:main", "the main job: optimise, jump in simulation, report"),
+    "hop": ("qddleg_ros.tools.hop:main", "hop N times at an apex on the simulated stand, fit "
+            "the return map against the shot prediction"),
     "design": ("qddleg_ros.tools.design:main", "design studies (sweep, aor, gear-ratio, ...)"),
     "call": (
         "qddleg_ros.tools.call:main",

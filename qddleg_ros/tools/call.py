@@ -21,6 +21,7 @@ TRIGGER_SERVICES = {
     "optimise": names.OPTIMISE_SERVICE,
     "jump": names.JUMP_SERVICE,
     "stop": names.STOP_SERVICE,
+    "hop": names.HOP_SERVICE,
     "reset": names.RESET_SERVICE,
     "tare": names.TARE_SERVICE,
     "record/start": names.RECORD_START_SERVICE,
