@@ -174,11 +174,15 @@ class ControllerConfig:
         hop_thrust_n: Vertical thrust force of the decompression (N), through ``J^T`` at the
             bottom pose; 0: estimated from the energy the commanded apex needs.
         hop_apex_gain_n_per_m: Apex feedback: each hop's thrust is ``hop_thrust_n + gain
-            (hop_apex_m - previous apex)`` (0: the plain chapter 3 law).
+            (hop_apex_m - previous apex)`` (0: the plain chapter 3 law), plus the kicks.
         hop_thrust_max_n: Upper bound of the thrust force (N).
         hop_start_apex_m: The apex the first hop (from the stand) aims at (m; 0: the
             commanded apex). Another value starts the run perturbed: its decay is what the
             fitted return map sees.
+        hop_kick_every: Every this many hops the thrust gets an extra ``hop_kick_thrust_n``,
+            with alternating sign (+, -, +, ...): perturbations on both sides of the orbit for
+            the return map (0: none).
+        hop_kick_thrust_n: The kick's thrust change (N).
     """
 
     command_mode: str = "impedance"
@@ -223,6 +227,8 @@ class ControllerConfig:
     hop_apex_gain_n_per_m: float = 300.0
     hop_thrust_max_n: float = 60.0
     hop_start_apex_m: float = 0.0
+    hop_kick_every: int = 0
+    hop_kick_thrust_n: float = 10.0
 
     def __post_init__(self) -> None:
         if self.command_mode not in ("effort", "impedance"):
@@ -240,6 +246,15 @@ class ControllerConfig:
         if not count_ok:
             raise ConfigError("hop_count", f"must be an integer >= 1, got {self.hop_count!r}")
         object.__setattr__(self, "hop_count", int(self.hop_count))
+        try:
+            kick_ok = float(self.hop_kick_every).is_integer() and self.hop_kick_every >= 0
+        except (TypeError, ValueError, OverflowError):
+            kick_ok = False
+        if not kick_ok:
+            raise ConfigError(
+                "hop_kick_every", f"must be an integer >= 0, got {self.hop_kick_every!r}"
+            )
+        object.__setattr__(self, "hop_kick_every", int(self.hop_kick_every))
         for name in GAIN_FIELDS:
             object.__setattr__(self, name, _pair(name, getattr(self, name)))
         for name in (
@@ -273,6 +288,7 @@ class ControllerConfig:
             "hop_thrust_n",
             "hop_apex_gain_n_per_m",
             "hop_start_apex_m",
+            "hop_kick_thrust_n",
         ):
             value = float(getattr(self, name))
             if not math.isfinite(value) or value < 0.0:
@@ -749,7 +765,17 @@ class JumpController:
             base = weight * (config.hop_apex_m - bottom_height_m) / stroke
         previous = self.hop_apexes[-1][1] if self.hop_apexes else config.hop_apex_m
         thrust = base + config.hop_apex_gain_n_per_m * (config.hop_apex_m - previous)
+        thrust += self.hop_kick_n(self.hops)
         return float(min(max(thrust, 0.0), config.hop_thrust_max_n))
+
+    def hop_kick_n(self, hops_done: int) -> float:
+        """The kick added to the thrust of the hop after ``hops_done`` take-offs (N): every
+        ``hop_kick_every`` hops ``+-hop_kick_thrust_n``, alternating, else 0."""
+        every = self.config.hop_kick_every
+        if every <= 0 or hops_done <= 0 or hops_done % every:
+            return 0.0
+        sign = 1.0 if (hops_done // every) % 2 else -1.0
+        return sign * self.config.hop_kick_thrust_n
 
     @property
     def awaiting_apex(self) -> bool:

@@ -40,6 +40,7 @@ __all__ = [
     "apex_pairs",
     "fit_return_map",
     "hop_apexes",
+    "kicked_pairs",
 ]
 
 
@@ -66,13 +67,26 @@ def hop_apexes(
 
 
 def apex_pairs(
-    apexes: Sequence[float] | FloatArray, skip: int = 0
+    apexes: Sequence[float] | FloatArray, skip: int = 0, exclude: Sequence[int] = ()
 ) -> tuple[FloatArray, FloatArray]:
-    """``(x_n, x_{n+1})`` for consecutive apexes from hop ``skip`` on (NaN hops dropped)."""
-    values = np.asarray(apexes, dtype=float)[int(skip):]
+    """``(x_n, x_{n+1})`` for consecutive apexes from hop ``skip`` on (0-based), NaN hops
+    dropped, and the pairs whose first apex has an index in ``exclude`` (0-based: a hop whose
+    thrust was kicked is an input, not the map)."""
+    values = np.asarray(apexes, dtype=float)
+    index = np.arange(values.size - 1)
     x, y = values[:-1], values[1:]
-    keep = np.isfinite(x) & np.isfinite(y)
+    keep = np.isfinite(x) & np.isfinite(y) & (index >= int(skip))
+    keep &= ~np.isin(index, np.asarray(list(exclude), dtype=int))
     return x[keep], y[keep]
+
+
+def kicked_pairs(hops: int, every: int) -> list[int]:
+    """The pair indices :func:`apex_pairs` should exclude when the controller kicked the thrust
+    every ``every`` hops (``hop_kick_every``): the kick follows apex ``k every`` (1-based), so
+    the pair starting at 0-based apex ``k every - 1``."""
+    if every <= 0:
+        return []
+    return [k * every - 1 for k in range(1, hops // every + 1)]
 
 
 @dataclass(frozen=True)
@@ -145,8 +159,10 @@ def fit_return_map(
     skip: int = 0,
     confidence: float = 0.95,
     min_spread_m: float = 1e-6,
+    exclude: Sequence[int] = (),
 ) -> ReturnMapFit:
-    """Least-squares line through the apex pairs from hop ``skip`` on.
+    """Least-squares line through the apex pairs from hop ``skip`` on (without the pairs in
+    ``exclude``, see :func:`apex_pairs`).
 
     Raises:
         ConfigError: Fewer than 3 pairs, or the ``x_n`` spread less than ``min_spread_m`` (no
@@ -154,7 +170,7 @@ def fit_return_map(
     """
     if not 0.0 < confidence < 1.0:
         raise ConfigError("confidence", f"must be within (0, 1), got {confidence}")
-    x, y = apex_pairs(apexes, skip)
+    x, y = apex_pairs(apexes, skip, exclude)
     n = int(x.size)
     if n < 3:
         raise ConfigError("apexes", f"need at least 3 apex pairs to fit, got {n}")

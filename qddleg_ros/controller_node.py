@@ -183,6 +183,11 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("hop_start_apex_m", _D.hop_start_apex_m,
                   "apex the first hop from the stand aims at (m; 0 = hop_apex_m): a "
                   "perturbed start for the return map", 0.0, 10.0),
+    ParameterSpec("hop_kick_every", _D.hop_kick_every,
+                  "every this many hops the thrust gets +-hop_kick_thrust_n, alternating "
+                  "(perturbations for the return map; 0 = none)", 0, 1000000),
+    ParameterSpec("hop_kick_thrust_n", _D.hop_kick_thrust_n, "the kick's thrust change (N)",
+                  0.0, 1e4),
 )
 
 CONFIG_FIELDS = {
@@ -214,6 +219,8 @@ CONFIG_FIELDS = {
     "hop_apex_gain_n_per_m": "hop_apex_gain_n_per_m",
     "hop_thrust_max_n": "hop_thrust_max_n",
     "hop_start_apex_m": "hop_start_apex_m",
+    "hop_kick_every": "hop_kick_every",
+    "hop_kick_thrust_n": "hop_kick_thrust_n",
 }
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from qddleg_core import GRAVITY_M_S2
 from qddleg_core.errors import ConfigError
-from qddleg_core.hopping import apex_pairs, fit_return_map, hop_apexes
+from qddleg_core.hopping import apex_pairs, fit_return_map, hop_apexes, kicked_pairs
 
 
 def linear_hops(slope: float, fixed_m: float, start_m: float, hops: int, noise_m: float,
@@ -110,3 +110,18 @@ def test_hop_apexes_from_streams_match_the_ballistic_apexes() -> None:
     assert len(flights) == 4
     # the largest 1 kHz sample of a parabola lies within g dt^2 / 8 of its top
     np.testing.assert_allclose(apexes, truth, atol=2e-6)
+
+
+def test_kicked_pairs_are_left_out_of_the_fit() -> None:
+    apexes = list(linear_hops(0.5, 0.3, 0.3, 25, noise_m=0.0))
+    # kicks after apexes 8 and 16 (1-based): an input moves the next apex off the map
+    for kicked in (8, 16):
+        apexes[kicked] += 0.02 if kicked == 8 else -0.02
+        for n in range(kicked + 1, len(apexes)):
+            apexes[n] = 0.3 + 0.5 * (apexes[n - 1] - 0.3)
+    assert kicked_pairs(len(apexes), 8) == [7, 15, 23]
+    clean = fit_return_map(apexes, exclude=kicked_pairs(len(apexes), 8))
+    assert clean.slope == pytest.approx(0.5, abs=1e-9)
+    assert clean.fixed_point_m == pytest.approx(0.3, abs=1e-9)
+    assert clean.residual_rms_m < 1e-9
+    assert fit_return_map(apexes).residual_rms_m > 1e-3  # with them: off the line

@@ -160,12 +160,12 @@ class HopShooter:
             (0.0, float(velocity[1]), float(velocity[2])),
         )
 
-    def run_until(self, done: Any, max_s: float, what: str) -> None:
+    def run_until(self, done: Any, max_s: float, what: str, damping_ok: bool = False) -> None:
         """Tick until ``done()``; :class:`ShootingError` after ``max_s`` simulated seconds or
-        in damping."""
+        in damping (unless ``damping_ok``)."""
         end = self.backend.now_s() + max_s
         while not done():
-            if self.controller.phase == Phase.DAMPING:
+            if self.controller.phase == Phase.DAMPING and not damping_ok:
                 raise ShootingError(f"damping while waiting for {what}: "
                                     f"{self.controller.last_reason}")
             if self.backend.now_s() > end:
@@ -279,7 +279,8 @@ def predict(
 ) -> HopPrediction:
     """Stand up, hop, calibrate the thrust for ``config.hop_apex_m`` (unless ``calibrate`` is
     False: the configured ``hop_thrust_n``), find the fixed point and its eigenvalue."""
-    shooting = replace(config, hop_count=100000)  # hops until the shooting is done
+    # hops until the shooting is done; the map of the law itself (no kicks)
+    shooting = replace(config, hop_count=100000, hop_kick_every=0)
     with HopShooter(leg, shooting, bridge_parameters) as shooter:
         shooter.stand_up()
         shooter.start_hopping()
@@ -296,6 +297,40 @@ def predict(
             residual_m=residual,
             evaluations=shooter.evaluations,
         )
+
+
+def first_apex(
+    leg: LegDescription,
+    config: ControllerConfig,
+    bridge_parameters: Mapping[str, Any] | None = None,
+) -> float:
+    """The first hop's apex from the stand (m)."""
+    with HopShooter(leg, replace(config, hop_count=100000), bridge_parameters) as shooter:
+        shooter.stand_up()
+        shooter.start_hopping()
+        return shooter.controller.hop_apexes[0][1]
+
+
+def calibrate_start(
+    leg: LegDescription,
+    config: ControllerConfig,
+    target_m: float,
+    bridge_parameters: Mapping[str, Any] | None = None,
+    tolerance_m: float = 5e-4,
+    max_iterations: int = 6,
+) -> float:
+    """The ``hop_start_apex_m`` whose first hop from the stand reaches ``target_m`` (secant on
+    the first-hop spring's energy estimate, which lands a few per cent off)."""
+    aim0 = target_m
+    e0 = first_apex(leg, replace(config, hop_start_apex_m=aim0), bridge_parameters) - target_m
+    aim1 = aim0 - e0
+    for _ in range(max_iterations):
+        e1 = first_apex(leg, replace(config, hop_start_apex_m=aim1), bridge_parameters) - target_m
+        if abs(e1) < tolerance_m or e1 == e0:
+            return aim1
+        aim0, aim1, e0 = aim1, aim1 - e1 * (aim1 - aim0) / (e1 - e0), e1
+        aim1 = max(aim1, 0.01)
+    return aim1
 
 
 def simulate_hops(

@@ -41,7 +41,7 @@ import yaml
 
 from qddleg_core.controller import HOP_STRATEGIES, ControllerConfig
 from qddleg_core.errors import ConfigError
-from qddleg_core.hopping import ReturnMapFit, fit_return_map, hop_apexes
+from qddleg_core.hopping import ReturnMapFit, fit_return_map, hop_apexes, kicked_pairs
 from qddleg_core.leg import config_path, load_leg_description
 from qddleg_ros.tools.bringup import ProcessSet, node_set
 from qddleg_ros.tools.jump import (
@@ -91,12 +91,16 @@ def controller_settings(args: argparse.Namespace) -> tuple[dict[str, Any], Contr
         hop["hop_start_apex_m"] = float(args.start_apex)
     if args.thrust is not None:
         hop["hop_thrust_n"] = float(args.thrust)
+    if args.kick_every:
+        hop["hop_kick_every"] = int(args.kick_every)
+        hop["hop_kick_thrust_n"] = float(args.kick_thrust)
     values.update(hop)
     return hop, controller_config(values)
 
 
 def predict(config: ControllerConfig, calibrate: bool) -> dict[str, Any]:
     """The shot stand's fixed point and eigenvalue for this law (impedance strategy)."""
+    from qddleg_core.simulation.hop_shooting import calibrate_start
     from qddleg_core.simulation.hop_shooting import predict as shoot
 
     leg = load_leg_description(config_path(LEG))
@@ -104,6 +108,11 @@ def predict(config: ControllerConfig, calibrate: bool) -> dict[str, Any]:
     started = time.monotonic()
     prediction = shoot(leg, config, bridge, calibrate=calibrate)
     result = prediction.as_dict()
+    target = config.hop_start_apex_m if config.hop_start_apex_m > 0.0 else config.hop_apex_m
+    result["start_target_m"] = target
+    result["start_aim_m"] = calibrate_start(
+        leg, replace(config, hop_thrust_n=prediction.thrust_n), target, bridge
+    )
     result["wall_s"] = time.monotonic() - started
     return result
 
@@ -210,6 +219,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         except Exception as error:  # noqa: BLE001 - reported, the hop runs without it
             raise JumpError(f"prediction failed: {type(error).__name__}: {error}") from None
         hop["hop_thrust_n"] = predicted["thrust_n"]
+        hop["hop_start_apex_m"] = predicted["start_aim_m"]
         config = replace(config, hop_thrust_n=predicted["thrust_n"])
         _progress(
             f"predicted: thrust {predicted['thrust_n']:.3f} N, fixed point "
@@ -283,8 +293,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     summary["apexes_m"] = apexes.tolist()
     summary["hops_measured"] = len(apexes)
     fit: ReturnMapFit | None = None
+    excluded = kicked_pairs(len(apexes), config.hop_kick_every)
+    summary["kicked_pairs_excluded"] = excluded
     try:
-        fit = fit_return_map(apexes)
+        fit = fit_return_map(apexes, exclude=excluded)
         summary["measured"] = fit.as_dict()
     except ConfigError as error:
         summary["measured"] = {"error": str(error)}
@@ -367,6 +379,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the first hop aims here (a perturbed start; default --apex)")
     parser.add_argument("--thrust", type=_positive, default=None, metavar="N",
                         help="thrust force (N) instead of the one the shot stand calibrates")
+    parser.add_argument("--kick-every", type=int, default=0, metavar="HOPS",
+                        help="perturb: every this many hops the thrust +-(--kick-thrust), "
+                        "alternating (hop_kick_every; 0: none); those pairs are left out of "
+                        "the fit")
+    parser.add_argument("--kick-thrust", type=_positive, default=10.0, metavar="N",
+                        help="the kick's thrust change (N)")
     parser.add_argument("--no-predict", action="store_true",
                         help="skip the shooting (the thrust: --thrust or the energy estimate)")
     parser.add_argument("--timing", choices=("lockstep", "realtime"), default="lockstep")
