@@ -325,7 +325,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         try:
             from qddleg_ros.tools.report import report
 
-            bag_summary = report(Path(bag), figures)
+            bag_summary = report(Path(bag), figures, kick_every=config.hop_kick_every)
             summary["bag_hops"] = len(bag_summary.get("jumps", []))
             listed = bag_summary.get("figures", [])
             summary["figures"] += (

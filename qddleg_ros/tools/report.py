@@ -393,13 +393,47 @@ def _clean(value: Any) -> Any:
     return value
 
 
-def report(bag: Path, out: Path, config: ContactConfig | None = None) -> dict[str, Any]:
+MIN_HOPS_FOR_MAP = 4
+"""A bag with this many flights or more is a hopping run: its return map is fitted."""
+
+
+def return_map(jumps: list[JumpMetrics], kick_every: int = 0) -> dict[str, Any] | None:
+    """Per-hop apexes and the fitted apex-to-apex map (qddleg_core.hopping) of the flights,
+    None for fewer than :data:`MIN_HOPS_FOR_MAP`."""
+    from qddleg_core.errors import ConfigError
+    from qddleg_core.hopping import fit_return_map, kicked_pairs
+
+    if len(jumps) < MIN_HOPS_FOR_MAP:
+        return None
+    apexes = np.array([jump.apex_m for jump in jumps])
+    result: dict[str, Any] = {"apexes_m": apexes.tolist(), "kick_every": kick_every}
+    try:
+        result["fit"] = fit_return_map(
+            apexes, exclude=kicked_pairs(len(apexes), kick_every)
+        ).as_dict()
+    except ConfigError as error:
+        result["fit"] = {"error": str(error)}
+    return result
+
+
+def report(bag: Path, out: Path, config: ContactConfig | None = None,
+           kick_every: int = 0) -> dict[str, Any]:
     """Write the figures and ``summary.json`` of ``bag`` into ``out``; returns the summary."""
     config = config or ContactConfig()
     out.mkdir(parents=True, exist_ok=True)
     streams = read_streams(bag)
     jumps = jump_metrics(streams, config)
     figures = _figures(streams, jumps, config, out)
+    hopping = return_map(jumps, kick_every)
+    if hopping is not None and "slope" in hopping["fit"]:
+        from qddleg_core.hopping import fit_return_map, kicked_pairs
+        from qddleg_ros.tools.hop import write_figure
+
+        apexes = np.array(hopping["apexes_m"])
+        fit = fit_return_map(apexes, exclude=kicked_pairs(len(apexes), kick_every))
+        write_figure(out / "return_map.png", apexes, float(fit.fixed_point_m), fit, None,
+                     f"{len(apexes)} hops from {bag.name}")
+        figures.append("return_map.png")
     plan = streams.plans[-1][1] if streams.plans else None
     summary: dict[str, Any] = {
         "bag": str(bag),
@@ -418,6 +452,7 @@ def report(bag: Path, out: Path, config: ContactConfig | None = None) -> dict[st
         "plan": plan_description(plan) if plan is not None else None,
         "plan_note": (streams.plan_notes[-1] or None) if streams.plans else None,
         "jumps": [jump.as_dict() for jump in jumps],
+        "return_map": hopping,
         "figures": figures,
     }
     summary = _clean(summary)
@@ -474,6 +509,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--contact-on", type=float, default=ContactConfig.contact_on_n)
     parser.add_argument("--contact-off", type=float, default=ContactConfig.contact_off_n)
     parser.add_argument("--push-on", type=float, default=ContactConfig.push_on_n)
+    parser.add_argument("--kick-every", type=int, default=0, metavar="HOPS",
+                        help="hopping bag: the controller's hop_kick_every (those pairs are "
+                        "left out of the return map's fit)")
     args = parser.parse_args(argv[1:])
     if not args.bag.exists():
         print(f"qddleg report: {args.bag} does not exist", file=sys.stderr)
@@ -491,7 +529,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     try:
         config = ContactConfig(args.contact_on, args.contact_off, args.push_on)
-        summary = report(args.bag, args.out, config)
+        summary = report(args.bag, args.out, config, kick_every=max(0, args.kick_every))
     except Exception as error:  # noqa: BLE001 - a CLI reports, it does not trace back
         hint = (f" ({args.bag} looks unfinished or damaged: try --recover)"
                 if needs_recovery(args.bag) else "")
@@ -510,6 +548,19 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"{jump['flight_time_s']:.4f} s, peak {jump['peak_force_n']:.2f} N, impulse "
               f"{jump['impulse_n_s']:.4f} N s, apex {jump['apex_measured_m']:.4f} m measured "
               f"({jump['apex_from_flight_m']:.4f} m from the flight time)")
+    hopping = summary.get("return_map")
+    if hopping:
+        apexes = ", ".join(f"{a:.4f}" for a in hopping["apexes_m"])
+        print(f"hopping: {len(hopping['apexes_m'])} apexes (m): {apexes}")
+        fit = hopping["fit"]
+        if "slope" in fit:
+            print(f"  return map x_n+1 = x* + lambda (x_n - x*): fixed point "
+                  f"{fit['fixed_point_m']:.4f} m [{fit['fixed_point_interval_m'][0]:.4f}, "
+                  f"{fit['fixed_point_interval_m'][1]:.4f}], eigenvalue {fit['slope']:.3f} "
+                  f"[{fit['slope_interval'][0]:.3f}, {fit['slope_interval'][1]:.3f}] (95 %, "
+                  f"{fit['pairs']} pairs): {fit['verdict']}")
+        else:
+            print(f"  return map: {fit['error']}")
     return 0
 
 
