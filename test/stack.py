@@ -25,7 +25,8 @@ class Stack:
     """``qddleg bringup sim`` as processes, watched by an in-process monitor node."""
 
     def __init__(self, out: Path, timing: str, skip: tuple[str, ...] = (),
-                 logger_autostart: bool = False) -> None:
+                 logger_autostart: bool = False,
+                 controller: dict[str, Any] | None = None) -> None:
         self.out = out
         self.timing = timing
         self.leg = load_leg_description(LEG_PATH)
@@ -33,6 +34,7 @@ class Stack:
             "force-logger": {"autostart": logger_autostart,
                              "output_dir": str((out / "bags").resolve())},
             "optimiser": {"tau_max": 9.7, "omega_max": 37.0},
+            "controller": dict(controller or {}),
         }
         specs = node_set("sim", str(LEG_PATH), "impedance", timing, skip=skip, extra=extra)
         out.mkdir(parents=True, exist_ok=True)
