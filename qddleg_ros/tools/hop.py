@@ -195,8 +195,12 @@ def _optimised_plan(monitor: Monitor, processes: ProcessSet, stand_timeout_s: fl
     return float(monitor.plan.h_max_m)
 
 
-def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Predict, bring up, hop, record, fit; returns the summary."""
+def run(args: argparse.Namespace, observer: Any = None) -> dict[str, Any]:
+    """Predict, bring up, hop, record, fit; returns the summary.
+
+    ``observer(stage, processes, summary)``, if given, is called with ``"standing"`` before the
+    hop request and ``"hopped"`` once the leg stands again (the soak benchmark reads each
+    node's memory there)."""
     out = Path(args.out)
     if args.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
@@ -263,6 +267,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             predicted = {"fixed_point_m": plan_apex, "eigenvalue": 0.0, "verdict": "stable",
                          "method": "every hop is the plan's push-off from rest at the stand"}
         wait_for_stand(monitor, processes, args.stand_timeout)
+        if observer is not None:
+            observer("standing", processes, summary)
         reply = monitor.call(names.HOP_SERVICE, resend_s=5.0)
         if not reply.success:
             raise JumpError(f"hop refused: {reply.message}")
@@ -277,10 +283,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if final.get("phase") == "damping":
             raise JumpError(f"controller went to damping: {final.get('reason')}")
         time.sleep(0.3)
+        if observer is not None:
+            observer("hopped", processes, summary)
         if bag:
             stopped = monitor.call(names.RECORD_STOP_SERVICE, timeout_s=30.0)
             summary["bag_close"] = stopped.message
         data = _arrays(monitor)
+        summary["monitor_samples"] = {"joint_states": len(data["t"]),
+                                      "wrench": len(data["wrench_t"])}
     finally:
         if monitor is not None:
             monitor.close()
