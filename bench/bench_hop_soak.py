@@ -71,16 +71,19 @@ def main(argv: list[str] | None = None) -> int:
 
     summary = hop.run(args, observer=observe)
     apexes = np.array(summary["apexes_m"])
-    print(f"\nhopping soak: {len(apexes)} hops at {options.apex} m, lockstep, "
-          f"{summary['wall_time_s']:.0f} s wall")
-    print(f"{'node':<16}{'RSS start (MiB)':>16}{'RSS end (MiB)':>15}{'change':>9}")
-    for name, stages in memory.items():
-        start, end = stages.get("standing"), stages.get("hopped")
-        if start is None or end is None:
-            print(f"{name:<16}{'-':>16}{'-':>15}")
-            continue
-        print(f"{name:<16}{start / 1024:>16.1f}{end / 1024:>15.1f}"
-              f"{100.0 * (end - start) / start:>8.1f}%")
+    print(f"\nhopping soak: {len(apexes)} hops at {options.apex} m (apexes from the "
+          f"{summary['apexes_from']}), lockstep, {summary['wall_time_s']:.0f} s wall")
+    stages = list(next(iter(memory.values())).keys()) if memory else []
+    print("RSS (MiB): standing before the first hop, every 50 hops, standing after the last")
+    print(f"{'node':<16}" + "".join(f"{stage:>10}" for stage in stages) + f"{'change':>9}")
+    for name, values in memory.items():
+        cells = "".join(
+            f"{values[stage] / 1024:>10.1f}" if values.get(stage) else f"{'-':>10}"
+            for stage in stages
+        )
+        start, end = values.get("standing"), values.get("hopped")
+        change = f"{100.0 * (end - start) / start:>8.1f}%" if start and end else ""
+        print(f"{name:<16}{cells}{change}")
     if summary.get("bag"):
         counts = bag_counts(Path(summary["bag"]))
         print(f"bag: {counts['joint_states']} joint states ({counts['distinct_state_stamps']} "

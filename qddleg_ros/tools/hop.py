@@ -58,6 +58,8 @@ from qddleg_ros.tools.jump import (
 )
 
 LEG = "leg_knee_extensor.yaml"
+OBSERVE_EVERY_HOPS = 50
+"""Progress line (and the observer's call) every this many hops."""
 TOLERANCE = 0.05
 FROM_HOP = 3
 """Acceptance: every hop from the third (1-based) within 5 % of the commanded apex."""
@@ -273,12 +275,30 @@ def run(args: argparse.Namespace, observer: Any = None) -> dict[str, Any]:
         if not reply.success:
             raise JumpError(f"hop refused: {reply.message}")
         _progress(reply.message)
-        monitor.wait(
-            lambda: (monitor.last_controller().get("phase") == "damping")
-            or (monitor.last_controller().get("phase") == "stand"
-                and int(monitor.last_controller().get("hops", 0)) >= args.hops),
-            args.timeout, "the hops, the landing and the stand", processes,
-        )
+        deadline = time.monotonic() + args.timeout
+
+        def finished() -> bool:
+            state = monitor.last_controller()
+            return state.get("phase") == "damping" or (
+                state.get("phase") == "stand" and int(state.get("hops", 0)) >= args.hops
+            )
+
+        mark = OBSERVE_EVERY_HOPS
+        while not finished():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                raise JumpError("the hops, the landing and the stand did not come within "
+                                f"{args.timeout:g} s")
+            monitor.wait(
+                lambda mark=mark: finished()
+                or int(monitor.last_controller().get("hops", 0)) >= mark,
+                remaining, "the hops, the landing and the stand", processes,
+            )
+            if int(monitor.last_controller().get("hops", 0)) >= mark and not finished():
+                if observer is not None:
+                    observer(f"hop {mark}", processes, summary)
+                _progress(f"{mark} hops")
+                mark += OBSERVE_EVERY_HOPS
         final = monitor.last_controller()
         if final.get("phase") == "damping":
             raise JumpError(f"controller went to damping: {final.get('reason')}")
@@ -296,6 +316,20 @@ def run(args: argparse.Namespace, observer: Any = None) -> dict[str, Any]:
             monitor.close()
         summary["node_exit_codes"] = processes.stop()
     summary["wall_time_s"] = time.monotonic() - start_wall
+    streams_from = "monitor"
+    if bag:
+        # the bag holds every message (the in-process monitor may drop samples under load)
+        from qddleg_ros.tools.report import _joint, read_streams
+
+        streams = read_streams(Path(bag))
+        rail_z = _joint(streams, "position", "rail")
+        rail_v = _joint(streams, "velocity", "rail")
+        if rail_z is not None and rail_v is not None and len(streams.wrench_t):
+            data = {"wrench_t": np.asarray(streams.wrench_t),
+                    "force_z": np.asarray(streams.force)[:, 2], "t": np.asarray(streams.state_t),
+                    "position": np.column_stack([rail_z]), "velocity": np.column_stack([rail_v])}
+            streams_from = "bag"
+    summary["apexes_from"] = streams_from
     apexes, flights = hop_apexes(
         data["wrench_t"], data["force_z"], data["t"], data["position"][:, 0],
         data["velocity"][:, 0],
