@@ -36,6 +36,7 @@ from qddleg_core.jump_metrics import JumpMetrics, analyse
 FloatArray = NDArray[np.float64]
 
 __all__ = [
+    "HopRun",
     "ReturnMapFit",
     "apex_pairs",
     "fit_return_map",
@@ -205,3 +206,39 @@ def fit_return_map(
         spread_m=spread,
         confidence=confidence,
     )
+
+
+class HopRun:
+    """Live return map: the flights of one hopping run, fitted as they come.
+
+    A flight belongs to the current run when its take-off follows the previous flight's
+    touch-down within ``max_stance_s`` (a hop's stance is tens of milliseconds; a jump, a stand
+    and another jump start a new run). Used by the force logger for ``/qddleg/jump_metrics``.
+
+    Args:
+        max_stance_s: Longest stance between two hops of one run (s).
+        min_hops: Flights a run needs before it is fitted.
+        max_hops: Flights kept (the newest).
+    """
+
+    def __init__(self, max_stance_s: float = 0.5, min_hops: int = 4, max_hops: int = 500) -> None:
+        self.max_stance_s = max_stance_s
+        self.min_hops = max(int(min_hops), 4)
+        self.max_hops = max(int(max_hops), self.min_hops)
+        self.apexes: list[float] = []
+        self._touchdown_s = -math.inf
+
+    def add(self, flight: JumpMetrics) -> ReturnMapFit | None:
+        """Add a completed flight; returns the run's fit once it has ``min_hops`` flights
+        (None before, or when the fit is not possible)."""
+        if flight.takeoff_s - self._touchdown_s > self.max_stance_s:
+            self.apexes = []
+        self._touchdown_s = flight.touchdown_s
+        self.apexes.append(float(flight.apex_m))
+        del self.apexes[: -self.max_hops]
+        if len(self.apexes) < self.min_hops:
+            return None
+        try:
+            return fit_return_map(self.apexes)
+        except ConfigError:
+            return None

@@ -41,6 +41,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from qddleg_core.errors import ConfigError
+from qddleg_core.hopping import HopRun
 from qddleg_core.jump_metrics import ContactConfig, JumpMetrics, JumpTracker
 from qddleg_core.recording import BagRecorder, RecordingError, TopicSpec
 from qddleg_core.recording.cdr import joint_state_joint, wrench_stamped_fields
@@ -241,6 +242,7 @@ class ForceLoggerNode(Node):
         self.values = declare_parameters(self, PARAMETERS, _validate)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.tracker = JumpTracker(config=_contact_config(self.values))
+        self.hop_run = HopRun()
         self.plans = PlanPairing()
         self.recorder: BagRecorder | None = None
         self.start_error = ""
@@ -529,7 +531,25 @@ class ForceLoggerNode(Node):
             values=tuple(metrics.key_values()),
             hardware_id="force_logger",
         )
-        self.metrics_publisher.publish(diagnostics_to_msg([status], self._now_s()))
+        statuses = [status]
+        fit = self.hop_run.add(metrics)
+        if fit is not None:  # hopping: the run's return map so far (qddleg_core.hopping)
+            statuses.append(HealthStatus(
+                name="qddleg return map",
+                level=HealthStatus.OK if fit.stable else HealthStatus.WARN,
+                message=(
+                    f"{len(self.hop_run.apexes)} hops: fixed point {fit.fixed_point_m:.4f} m, "
+                    f"eigenvalue {fit.slope:.3f} [{fit.slope_interval[0]:.3f}, "
+                    f"{fit.slope_interval[1]:.3f}]: {fit.verdict}"
+                ),
+                values=tuple(
+                    (key, f"{value:.6g}" if isinstance(value, float) else str(value))
+                    for key, value in fit.as_dict().items()
+                ) + (("hops", str(len(self.hop_run.apexes))),
+                     ("apex_last_m", f"{self.hop_run.apexes[-1]:.6g}")),
+                hardware_id="force_logger",
+            ))
+        self.metrics_publisher.publish(diagnostics_to_msg(statuses, self._now_s()))
         text = ", ".join(
             f"{key} {row['measured']:.4g} (plan {row['planned']:.4g}, {row['error_pct']:+.1f} %)"
             for key, row in metrics.comparison().items()

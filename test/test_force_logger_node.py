@@ -391,3 +391,37 @@ def test_config_file_records_every_default_topic():
     assert topics == DEFAULT_TOPICS
     assert set(CONTRACT_TYPES) <= set(DEFAULT_TOPICS)
     assert {names.JUMP_PLAN_TOPIC, names.JUMP_PLAN_INFO_TOPIC} <= set(CONTRACT_TYPES)
+
+
+def test_live_return_map_is_published_while_hopping(start_node, ros_node, tmp_path):
+    """Six ballistic hops whose apexes follow x_n+1 = 0.3 + 0.5 (x_n - 0.3): from the fourth
+    flight on, /qddleg/jump_metrics also carries the run's fitted return map."""
+    from test_hopping import ballistic_streams, linear_hops
+
+    from qddleg_msgs_py.conversions import time_to_msg
+
+    start_node("force-logger", "--ros-args", "-p", f"output_dir:={tmp_path}")
+    reports = []
+    ros_node.create_subscription(DiagnosticArray, names.JUMP_METRICS_TOPIC,
+                                 lambda msg: reports.append(msg), qos.STATUS_QOS)
+    pubs = publishers(ros_node)
+    t, force, z, v = ballistic_streams(list(linear_hops(0.5, 0.3, 0.24, 6, noise_m=0.0)))
+    for k in range(len(t)):
+        stamp = time_to_msg(50.0 + float(t[k]))
+        state = JointState(name=["rail", "hip", "knee"], position=[float(z[k]), 0.0, 1.0],
+                           velocity=[float(v[k]), 0.0, 0.0], effort=[0.0, 0.0, 0.0])
+        state.header.stamp = stamp
+        pubs[names.JOINT_STATES_TOPIC].publish(state)
+        wrench = WrenchStamped()
+        wrench.header.stamp = stamp
+        wrench.wrench.force.z = float(force[k])
+        pubs[names.WRENCH_TOPIC].publish(wrench)
+        if k % 25 == 0:
+            time.sleep(0.002)
+    assert spin_until(ros_node, lambda: len(reports) >= 6, 15.0), len(reports)
+    maps = [s for msg in reports for s in msg.status if s.name == "qddleg return map"]
+    assert len(maps) == 3  # after the 4th, 5th and 6th flight
+    values = {kv.key: kv.value for kv in maps[-1].values}
+    assert float(values["slope"]) == pytest.approx(0.5, abs=1e-3)
+    assert float(values["fixed_point_m"]) == pytest.approx(0.3, abs=1e-4)
+    assert values["verdict"] == "stable" and values["hops"] == "6"

@@ -6,12 +6,14 @@ built from ballistic flights whose apexes are known in closed form.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from qddleg_core import GRAVITY_M_S2
 from qddleg_core.errors import ConfigError
-from qddleg_core.hopping import apex_pairs, fit_return_map, hop_apexes, kicked_pairs
+from qddleg_core.hopping import HopRun, apex_pairs, fit_return_map, hop_apexes, kicked_pairs
 
 
 def linear_hops(slope: float, fixed_m: float, start_m: float, hops: int, noise_m: float,
@@ -125,3 +127,18 @@ def test_kicked_pairs_are_left_out_of_the_fit() -> None:
     assert clean.fixed_point_m == pytest.approx(0.3, abs=1e-9)
     assert clean.residual_rms_m < 1e-9
     assert fit_return_map(apexes).residual_rms_m > 1e-3  # with them: off the line
+
+
+def test_live_run_fits_the_hops_of_one_run_only() -> None:
+    truth = list(linear_hops(0.5, 0.3, 0.24, 6, noise_m=0.0))
+    t, force, z, v = ballistic_streams(truth)
+    _, flights = hop_apexes(t, force, t, z, v)
+    run = HopRun(max_stance_s=0.5)
+    fits = [run.add(flight) for flight in flights]
+    assert fits[:3] == [None, None, None]
+    assert fits[-1] is not None
+    assert fits[-1].slope == pytest.approx(0.5, abs=1e-3)
+    assert fits[-1].fixed_point_m == pytest.approx(0.3, abs=1e-4)
+    later = replace(flights[0], takeoff_s=flights[-1].touchdown_s + 2.0,
+                    touchdown_s=flights[-1].touchdown_s + 2.3)
+    assert run.add(later) is None and run.apexes == [later.apex_m]  # a new run
