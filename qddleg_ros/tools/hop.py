@@ -271,6 +271,9 @@ def run(args: argparse.Namespace, observer: Any = None) -> dict[str, Any]:
         wait_for_stand(monitor, processes, args.stand_timeout)
         if observer is not None:
             observer("standing", processes, summary)
+        with monitor.lock:  # flights before the request (a reset stand settling) are no hops
+            hop_from_s = monitor.states[-1][0] if monitor.states else -math.inf
+        summary["hop_request_stamp_s"] = hop_from_s
         reply = monitor.call(names.HOP_SERVICE, resend_s=5.0)
         if not reply.success:
             raise JumpError(f"hop refused: {reply.message}")
@@ -334,6 +337,8 @@ def run(args: argparse.Namespace, observer: Any = None) -> dict[str, Any]:
         data["wrench_t"], data["force_z"], data["t"], data["position"][:, 0],
         data["velocity"][:, 0],
     )
+    hopping = [k for k, flight in enumerate(flights) if flight.takeoff_s >= hop_from_s]
+    apexes = apexes[hopping]
     summary["apexes_m"] = apexes.tolist()
     summary["hops_measured"] = len(apexes)
     fit: ReturnMapFit | None = None
