@@ -1,9 +1,9 @@
 """``qddleg call <service> [true|false]``: call one of the qddleg services and print the reply.
 
 The PyPI route has no ``ros2`` CLI; this stands in for ``ros2 service call`` on the contract's
-std_srvs services: ``optimise``, ``jump``, ``stop``, ``reset``, ``tare``, ``record/start``,
-``record/stop`` (Trigger) and ``enable true|false`` (SetBool). A full service name
-(``/qddleg/optimise``) works too. Exit code 0 when the service replied success, 1 when it
+std_srvs services: ``optimise``, ``jump``, ``hop``, ``stop``, ``reset``, ``tare``,
+``record/start``, ``record/stop`` (Trigger) and ``enable true|false`` (SetBool). A full service
+name (``/qddleg/optimise``) works too. Exit code 0 when the service replied success, 1 when it
 replied failure, 2 when it could not be reached or the arguments are wrong.
 """
 
