@@ -126,8 +126,10 @@ def write_figure(
     fit: ReturnMapFit | None,
     predicted: dict[str, Any] | None,
     title: str,
+    excluded: Sequence[int] = (),
 ) -> None:
-    """Apex against hop number, and the return map (pairs, fitted and predicted lines)."""
+    """Apex against hop number, and the return map (pairs, fitted and predicted lines; the
+    pairs in ``excluded``, kicked hops, marked apart: they are inputs, not the map)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -147,7 +149,10 @@ def write_figure(
     left.set_title(title, fontsize=9)
     if len(apexes) >= 2:
         x, y = apexes[:-1], apexes[1:]
-        right.plot(x, y, "o", label="measured (x_n, x_n+1)")
+        kicked = np.isin(np.arange(len(x)), np.asarray(list(excluded), dtype=int))
+        right.plot(x[~kicked], y[~kicked], "o", label="measured (x_n, x_n+1)")
+        if np.any(kicked):
+            right.plot(x[kicked], y[kicked], "x", color="C3", label="kicked hop (not fitted)")
         span = np.array([min(x.min(), y.min()), max(x.max(), y.max())])
         span = span + np.array([-0.01, 0.01])
         right.plot(span, span, color="0.6", lw=0.8, label="x_n+1 = x_n")
@@ -368,7 +373,7 @@ def run(args: argparse.Namespace, observer: Any = None) -> dict[str, Any]:
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
     write_figure(figures / "hop.png", apexes, args.apex, fit, predicted,
-                 f"{args.strategy} hopping, {args.timing}, {len(apexes)} hops")
+                 f"{args.strategy} hopping, {args.timing}, {len(apexes)} hops", excluded)
     summary["figures"] = [str(figures / "hop.png")]
     if bag:
         try:

@@ -432,7 +432,8 @@ def report(bag: Path, out: Path, config: ContactConfig | None = None,
         apexes = np.array(hopping["apexes_m"])
         fit = fit_return_map(apexes, exclude=kicked_pairs(len(apexes), kick_every))
         write_figure(out / "return_map.png", apexes, float(fit.fixed_point_m), fit, None,
-                     f"{len(apexes)} hops from {bag.name}")
+                     f"{len(apexes)} hops from {bag.name}",
+                     kicked_pairs(len(apexes), kick_every))
         figures.append("return_map.png")
     plan = streams.plans[-1][1] if streams.plans else None
     summary: dict[str, Any] = {
