@@ -143,6 +143,8 @@ class HopShooter:
                 self._target = None
                 state, wrench = self.backend.read()
         now = self.backend.now_s()
+        # the bridge publishes the state, then the wrench: the node steps on the state with the
+        # wrenches up to the previous period, and takes this one into the detector after
         result = controller.step(state)
         controller.add_wrench(wrench)
         if result.trajectory is not None:
