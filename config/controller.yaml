@@ -46,6 +46,7 @@ controller:
                                 # 0 = energy estimate; `qddleg hop` sets the shot stand's value
     hop_apex_gain_n_per_m: 300.0  # thrust += gain (apex - previous apex); 0 = the plain law
     hop_thrust_max_n: 60.0      # thrust bound (N)
+    hop_thrust_adapt_n_per_m: 200.0  # hop_thrust_n 0: the estimate's trim += this * apex error
     hop_start_apex_m: 0.0       # first hop's aim (m; 0 = hop_apex_m): a perturbed start
     hop_kick_every: 0           # every this many hops the thrust +-hop_kick_thrust_n (0 = off)
     hop_kick_thrust_n: 10.0     # the kick (N): perturbations on both sides for the return map

@@ -176,6 +176,9 @@ class ControllerConfig:
         hop_apex_gain_n_per_m: Apex feedback: each hop's thrust is ``hop_thrust_n + gain
             (hop_apex_m - previous apex)`` (0: the plain chapter 3 law), plus the kicks.
         hop_thrust_max_n: Upper bound of the thrust force (N).
+        hop_thrust_adapt_n_per_m: With ``hop_thrust_n`` 0: the energy estimate's trim grows by
+            this times each apex's error (N per m per hop; integral action, so the apex
+            converges to the command without a calibrated thrust).
         hop_start_apex_m: The apex the first hop (from the stand) aims at (m; 0: the
             commanded apex). Another value starts the run perturbed: its decay is what the
             fitted return map sees.
@@ -226,6 +229,7 @@ class ControllerConfig:
     hop_thrust_n: float = 0.0
     hop_apex_gain_n_per_m: float = 300.0
     hop_thrust_max_n: float = 60.0
+    hop_thrust_adapt_n_per_m: float = 200.0
     hop_start_apex_m: float = 0.0
     hop_kick_every: int = 0
     hop_kick_thrust_n: float = 10.0
@@ -289,6 +293,7 @@ class ControllerConfig:
             "hop_apex_gain_n_per_m",
             "hop_start_apex_m",
             "hop_kick_thrust_n",
+            "hop_thrust_adapt_n_per_m",
         ):
             value = float(getattr(self, name))
             if not math.isfinite(value) or value < 0.0:
@@ -555,6 +560,7 @@ class JumpController:
         self.hop_thrusts_n: list[float] = []
         """The thrust force of every decompression of the current (or last) run (N)."""
         self._hops_left = 0
+        self._thrust_trim_n = 0.0
         self._flight_apex_m = -math.inf
         self._apex_seen = False
 
@@ -755,14 +761,16 @@ class JumpController:
     def hop_thrust_n(self, bottom_height_m: float) -> float:
         """The thrust force of the next decompression (N): ``hop_thrust_n`` (or, at 0, the
         estimate ``M g (apex - z_bottom) / (hop_height - z_bottom)``, the work that lifts the
-        leg from the bottom to the apex done over the stroke to the nominal height) plus the
-        apex feedback on the previous apex, clipped to ``[0, hop_thrust_max_n]``."""
+        leg from the bottom to the apex done over the stroke to the nominal height, plus a trim
+        integrating ``hop_thrust_adapt_n_per_m`` times each apex's error: the estimate ignores
+        the spring's energy and the losses) plus the apex feedback on the previous apex, and the
+        kick, clipped to ``[0, hop_thrust_max_n]``."""
         config = self.config
         base = config.hop_thrust_n
         if base <= 0.0:
             stroke = max(config.hop_height_m - bottom_height_m, 0.01)
             weight = self.leg.total_mass_kg * GRAVITY_M_S2
-            base = weight * (config.hop_apex_m - bottom_height_m) / stroke
+            base = weight * (config.hop_apex_m - bottom_height_m) / stroke + self._thrust_trim_n
         previous = self.hop_apexes[-1][1] if self.hop_apexes else config.hop_apex_m
         thrust = base + config.hop_apex_gain_n_per_m * (config.hop_apex_m - previous)
         thrust += self.hop_kick_n(self.hops)
@@ -791,6 +799,14 @@ class JumpController:
         self.hops = 0
         self.hop_apexes = []
         self.hop_thrusts_n = []
+        self._thrust_trim_n = 0.0
+
+    def _record_hop_apex(self, stamp_s: float) -> None:
+        apex = self._flight_apex_m
+        self.hop_apexes.append((stamp_s, apex))
+        config = self.config
+        if config.hop_thrust_n <= 0.0:  # the energy estimate's trim (integral action)
+            self._thrust_trim_n += config.hop_thrust_adapt_n_per_m * (config.hop_apex_m - apex)
 
     def request_jump(self) -> tuple[bool, str]:
         """Request a jump with the loaded plan; refused with a reason when not possible."""
@@ -1314,14 +1330,14 @@ class JumpController:
                 self._flight_apex_m = max(self._flight_apex_m, z)
                 if float(state.velocity[0]) <= 0.0:
                     self._apex_seen = True
-                    self.hop_apexes.append((now, self._flight_apex_m))
+                    self._record_hop_apex(now)
             assert self._take_off_s is not None
             if now - self._take_off_s > config.max_flight_time_s:
                 self._fault(f"no touch-down within {config.max_flight_time_s} s", now)
             elif now - self._take_off_s >= config.min_flight_time_s and in_contact:
                 if not self._apex_seen:  # touched down still rising: the highest sample
                     self._apex_seen = True
-                    self.hop_apexes.append((now, self._flight_apex_m))
+                    self._record_hop_apex(now)
                 if self._hops_left <= 0:
                     self._land(state, f"hopping done ({self.hops} hops): touch-down")
                 else:

@@ -180,6 +180,9 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
                   "plain chapter 3 law)", 0.0, 1e6),
     ParameterSpec("hop_thrust_max_n", _D.hop_thrust_max_n, "upper bound of the thrust (N)",
                   0.0, 1e4),
+    ParameterSpec("hop_thrust_adapt_n_per_m", _D.hop_thrust_adapt_n_per_m,
+                  "with hop_thrust_n 0: the energy estimate's trim grows by this times each "
+                  "apex's error (N/m per hop)", 0.0, 1e6),
     ParameterSpec("hop_start_apex_m", _D.hop_start_apex_m,
                   "apex the first hop from the stand aims at (m; 0 = hop_apex_m): a "
                   "perturbed start for the return map", 0.0, 10.0),
@@ -218,6 +221,7 @@ CONFIG_FIELDS = {
     "hop_thrust_n": "hop_thrust_n",
     "hop_apex_gain_n_per_m": "hop_apex_gain_n_per_m",
     "hop_thrust_max_n": "hop_thrust_max_n",
+    "hop_thrust_adapt_n_per_m": "hop_thrust_adapt_n_per_m",
     "hop_start_apex_m": "hop_start_apex_m",
     "hop_kick_every": "hop_kick_every",
     "hop_kick_thrust_n": "hop_kick_thrust_n",

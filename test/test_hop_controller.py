@@ -135,3 +135,13 @@ def test_shot_map_predicts_the_decay_of_kicked_hops() -> None:
     assert abs(fit.fixed_point_m - prediction.fixed_point_m) < 0.03 * 0.3
     assert abs(fit.slope - prediction.eigenvalue) < 0.1
     assert prediction.verdict == fit.verdict == "stable"
+
+
+def test_without_a_calibrated_thrust_the_trim_brings_the_apex_to_the_command() -> None:
+    """hop_thrust_n 0: the energy estimate alone settles about 20 % high; its integral trim
+    brings the apex to the command (reference: the commanded apex)."""
+    plain = simulate_hops(LEG, config(hop_thrust_n=0.0, hop_count=16,
+                                      hop_thrust_adapt_n_per_m=0.0), BRIDGE)
+    trimmed = simulate_hops(LEG, config(hop_thrust_n=0.0, hop_count=16), BRIDGE)
+    assert np.min(np.abs(plain[-5:] - 0.3)) > 0.1 * 0.3
+    assert np.max(np.abs(trimmed[-5:] - 0.3)) < 0.03 * 0.3
