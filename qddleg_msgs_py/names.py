@@ -32,6 +32,7 @@ plan's at the same time from the push-off start."""
 OPTIMISE_SERVICE = "/qddleg/optimise"
 JUMP_SERVICE = "/qddleg/jump"
 STOP_SERVICE = "/qddleg/stop"
+HOP_SERVICE = "/qddleg/hop"
 ENABLE_SERVICE = "/qddleg/enable"
 RESET_SERVICE = "/qddleg/reset"
 TARE_SERVICE = "/qddleg/tare"
@@ -61,6 +62,7 @@ __all__ = [
     "OPTIMISE_SERVICE",
     "JUMP_SERVICE",
     "STOP_SERVICE",
+    "HOP_SERVICE",
     "ENABLE_SERVICE",
     "RESET_SERVICE",
     "TARE_SERVICE",

@@ -26,7 +26,8 @@ class Stack:
 
     def __init__(self, out: Path, timing: str, skip: tuple[str, ...] = (),
                  logger_autostart: bool = False,
-                 viz: dict[str, Any] | None = None) -> None:
+                 viz: dict[str, Any] | None = None,
+                 controller: dict[str, Any] | None = None) -> None:
         self.out = out
         self.timing = timing
         self.leg = load_leg_description(LEG_PATH)
@@ -34,6 +35,7 @@ class Stack:
             "force-logger": {"autostart": logger_autostart,
                              "output_dir": str((out / "bags").resolve())},
             "optimiser": {"tau_max": 9.7, "omega_max": 37.0},
+            "controller": dict(controller or {}),
         }
         if viz is not None:  # the live view too (qddleg bringup --viz) with these parameters
             extra["viz"] = viz
