@@ -48,6 +48,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "call a qddleg service (optimise, jump, stop, enable true|false, ...)",
     ),
     "report": ("qddleg_ros.tools.report:main", "figures and JSON summary from a rosbag2 bag"),
+    "topic": ("qddleg_ros.tools.topic:main", "ros2 topic: list, echo, hz, bw, info (any topic)"),
+    "param": ("qddleg_ros.tools.param:main", "ros2 param: list, get, set, dump (any node)"),
+    "node": ("qddleg_ros.tools.node:main", "ros2 node: list, info"),
+    "service": ("qddleg_ros.tools.service:main", "ros2 service: list"),
 }
 
 
