@@ -29,8 +29,9 @@ import yaml
 from qddleg_ros.node_support import apply_local_ros_environment
 
 DEFAULT_SPIN_TIME_S = 1.0
-"""Discovery wait of a fresh CLI node (ros2's ``--spin-time`` is 0.5 s with its daemon off; on a
-loaded two-core machine a new participant sometimes needs longer to see every endpoint)."""
+"""Discovery wait of a fresh CLI node (ros2's ``--spin-time`` without its daemon is 0.5 s); then
+:meth:`CliNode.settle` waits on while the graph still changes (on a loaded two-core machine a
+new participant sometimes needed longer to see every endpoint of a big node)."""
 
 SETTLE_QUIET_S = 0.3
 SETTLE_LIMIT_S = 3.0

@@ -26,8 +26,6 @@ import threading
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import yaml
-
 from qddleg_ros.tools._ros_cli import (
     DEFAULT_TRUNCATE_LENGTH,
     TOPIC_WAIT_S,
@@ -36,7 +34,6 @@ from qddleg_ros.tools._ros_cli import (
     adapted_qos,
     add_node_arguments,
     cli_node,
-    convert_value,
     message_class,
     message_to_yaml,
     non_negative_seconds,
@@ -248,13 +245,12 @@ def run_echo(args: argparse.Namespace) -> int:
                     raise CliError(f"Invalid field '{'.'.join(field or ())}': {error}") from None
             if keep is not None and not keep(part):
                 return
-            if hasattr(part, "get_fields_and_field_types"):
-                text = message_to_yaml(part, truncate_length=truncate, no_arr=args.no_arr,
-                                       no_str=args.no_str, flow_style=args.flow_style)
-            else:  # a selected primitive field, as ros2 prints it
-                text = yaml.dump(convert_value(part, truncate_length=truncate),
-                                 default_flow_style=args.flow_style)
-            print(text, end="---\n", flush=True)
+            if not hasattr(part, "get_fields_and_field_types"):
+                print(part, end="\n---\n", flush=True)  # a selected primitive field, as ros2
+            else:
+                print(message_to_yaml(part, truncate_length=truncate, no_arr=args.no_arr,
+                                      no_str=args.no_str, flow_style=args.flow_style),
+                      end="---\n", flush=True)
             printed[0] += 1
 
         node.node.create_subscription(msg_class, args.topic_name, on_message, profile)
