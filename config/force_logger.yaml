@@ -1,15 +1,15 @@
 # qddleg force_logger: rosbag2 recorder and live jump metrics (docs/force_logger.md).
 force_logger:
   ros__parameters:
-    topics:
-      - /qddleg/wrench
-      - /joint_states
-      - /qddleg/joint_trajectory
-      - /qddleg/controller_heartbeat
-      - /qddleg/jump_plan
-      - /qddleg/jump_plan_info
-      - /qddleg/controller_state
-      - /diagnostics
+    topics:                     # relative: resolved in the logger's namespace
+      - qddleg/wrench
+      - joint_states
+      - qddleg/joint_trajectory
+      - qddleg/controller_heartbeat
+      - qddleg/jump_plan
+      - qddleg/jump_plan_info
+      - qddleg/controller_state
+      - diagnostics
     output_dir: bags            # a folder qddleg_<UTC time>Z/ is created in it per recording
     storage: mcap               # mcap | sqlite3
     split_size_mb: 0.0          # 0: no split by size

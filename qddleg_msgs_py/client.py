@@ -27,7 +27,8 @@ from qddleg_msgs_py.conversions import MessageError, PlanPairing
 from qddleg_msgs_py.names import JUMP_PLAN_INFO_TOPIC, JUMP_PLAN_TOPIC, OPTIMISE_SERVICE
 from qddleg_msgs_py.qos import PLAN_INFO_QOS, PLAN_QOS
 
-OPTIMISER_NODE = "/optimiser"
+OPTIMISER_NODE = "optimiser"
+"""The optimiser node's name, relative: resolved in the calling node's namespace."""
 """Fully qualified name of the optimiser node (its set_parameters service hangs under it)."""
 
 INTEGER_PARAMETERS = ("node_count", "max_iterations")
@@ -110,7 +111,7 @@ def optimise(
     Args:
         node: An rclpy node of the caller (spun here by an executor of its context).
         timeout_s: Overall time budget (s).
-        optimiser_node: The optimiser's fully qualified node name.
+        optimiser_node: The optimiser's node name (relative: in the caller's namespace).
         **limits: Optimiser parameters to set first (ROS names: ``tau_max``, ``omega_max``,
             ``node_count`` ...).
 

@@ -24,9 +24,11 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
+from rclpy.exceptions import InvalidTopicNameException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rclpy.validate_topic_name import validate_topic_name
 from rosbags.interfaces import (
     Qos,
     QosDurability,
@@ -195,8 +197,10 @@ def _validate(values: dict[str, Any]) -> str | None:
     except ConfigError as error:
         return str(error)
     for topic in values["topics"]:
-        if not isinstance(topic, str) or not topic.startswith("/"):
-            return f"topic {topic!r} must be an absolute name"
+        try:
+            validate_topic_name(topic)
+        except (InvalidTopicNameException, TypeError):
+            return f"topic {topic!r} is not a valid topic name"
     return None
 
 
@@ -257,9 +261,13 @@ class ForceLoggerNode(Node):
         self.create_service(Trigger, names.RECORD_START_SERVICE, self._on_start)
         self.create_service(Trigger, names.RECORD_STOP_SERVICE, self._on_stop)
         self._recorder_factory()
-        for topic in self.values["topics"]:
-            if topic in CONTRACT_TYPES:
-                msg_class, contract_qos = CONTRACT_TYPES[topic]
+        # names resolve in this node's namespace: /leg1/joint_states under /leg1, and the bag
+        # holds the resolved names (its own stack's topics only)
+        self.topics = [self.resolve_topic_name(topic) for topic in self.values["topics"]]
+        self.contract_names = {self.resolve_topic_name(name): name for name in CONTRACT_TYPES}
+        for topic in self.topics:
+            if topic in self.contract_names:
+                msg_class, contract_qos = CONTRACT_TYPES[self.contract_names[topic]]
                 self._subscribe(
                     topic,
                     f"{msg_class.__module__.split('.')[0]}/msg/{msg_class.__name__}",
@@ -346,7 +354,7 @@ class ForceLoggerNode(Node):
         )
 
     def _poll_graph(self) -> None:
-        for topic in self.values["topics"]:
+        for topic in self.topics:
             try:
                 infos, msgtype = self._publisher_qos(topic)
                 current = self.subscriptions_by_topic.get(topic)
@@ -372,7 +380,8 @@ class ForceLoggerNode(Node):
 
     def _handler(self, topic: str, msgtype: str) -> Any:
         recorder_write = self._write
-        if topic == names.WRENCH_TOPIC and msgtype == "geometry_msgs/msg/WrenchStamped":
+        contract = self.contract_names.get(topic)
+        if contract == names.WRENCH_TOPIC and msgtype == "geometry_msgs/msg/WrenchStamped":
 
             def on_wrench(data: bytes) -> None:
                 recorder_write(topic, data)
@@ -387,7 +396,7 @@ class ForceLoggerNode(Node):
                     self._report_jump(result)
 
             return on_wrench
-        if topic == names.JOINT_STATES_TOPIC and msgtype == "sensor_msgs/msg/JointState":
+        if contract == names.JOINT_STATES_TOPIC and msgtype == "sensor_msgs/msg/JointState":
 
             def on_state(data: bytes) -> None:
                 recorder_write(topic, data)
@@ -407,7 +416,7 @@ class ForceLoggerNode(Node):
                 self.tracker.add_joint_state(*fields)
 
             return on_state
-        if topic == names.JUMP_PLAN_TOPIC and msgtype == "trajectory_msgs/msg/JointTrajectory":
+        if contract == names.JUMP_PLAN_TOPIC and msgtype == "trajectory_msgs/msg/JointTrajectory":
 
             def on_plan(data: bytes) -> None:
                 recorder_write(topic, data)
@@ -420,7 +429,7 @@ class ForceLoggerNode(Node):
                 self._set_plan(update)
 
             return on_plan
-        if topic == names.JUMP_PLAN_INFO_TOPIC and msgtype == "std_msgs/msg/String":
+        if contract == names.JUMP_PLAN_INFO_TOPIC and msgtype == "std_msgs/msg/String":
 
             def on_plan_info(data: bytes) -> None:
                 recorder_write(topic, data)

@@ -25,8 +25,9 @@ class Stack:
     """``qddleg bringup sim`` as processes, watched by an in-process monitor node."""
 
     def __init__(self, out: Path, timing: str, skip: tuple[str, ...] = (),
-                 logger_autostart: bool = False) -> None:
+                 logger_autostart: bool = False, namespace: str | None = None) -> None:
         self.out = out
+        self.namespace = namespace
         self.timing = timing
         self.leg = load_leg_description(LEG_PATH)
         extra = {
@@ -34,7 +35,8 @@ class Stack:
                              "output_dir": str((out / "bags").resolve())},
             "optimiser": {"tau_max": 9.7, "omega_max": 37.0},
         }
-        specs = node_set("sim", str(LEG_PATH), "impedance", timing, skip=skip, extra=extra)
+        specs = node_set("sim", str(LEG_PATH), "impedance", timing, skip=skip, extra=extra,
+                         namespace=namespace)
         out.mkdir(parents=True, exist_ok=True)
         self.processes = ProcessSet(specs, echo=None, log_path=out / "nodes.log")
         self.monitor: Monitor | None = None
@@ -42,7 +44,7 @@ class Stack:
 
     def __enter__(self) -> Stack:
         self.processes.start()
-        self.monitor = Monitor()
+        self.monitor = Monitor(self.namespace)
         from diagnostic_msgs.msg import DiagnosticArray
 
         from qddleg_msgs_py import qos

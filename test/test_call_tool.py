@@ -14,9 +14,10 @@ from qddleg_ros.tools.call import resolve
 
 
 def test_short_and_full_names_resolve_to_the_contract() -> None:
-    assert resolve("optimise") == ("/qddleg/optimise", "trigger")
-    assert resolve("/qddleg/record/start") == ("/qddleg/record/start", "trigger")
-    assert resolve("enable") == ("/qddleg/enable", "setbool")
+    assert resolve("optimise") == ("qddleg/optimise", "trigger")
+    assert resolve("/qddleg/record/start") == ("qddleg/record/start", "trigger")
+    assert resolve("qddleg/record/start") == ("qddleg/record/start", "trigger")
+    assert resolve("enable") == ("qddleg/enable", "setbool")
     with pytest.raises(ValueError, match="unknown service"):
         resolve("launch_rocket")
 

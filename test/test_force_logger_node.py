@@ -64,22 +64,26 @@ def publish(node, pubs, start: int, count: int) -> None:
             time.sleep(0.005)  # keep within the history depths of the reliable writers
 
 
+def ROOT(name: str) -> str:  # noqa: N802 - the contract name as a root-namespace node records it
+    return names.namespaced(None, name)
+
+
 def expected(start: int, count: int) -> dict[str, list]:
     ks = range(start, start + count)
     return {
-        names.WRENCH_TOPIC: [float(k) for k in ks],
-        names.JOINT_STATES_TOPIC: [float(k) for k in ks],
-        names.JOINT_TRAJECTORY_TOPIC: [float(k) for k in ks],
-        names.CONTROLLER_STATE_TOPIC: [f"state {k}" for k in ks if k % 10 == 0],
+        ROOT(names.WRENCH_TOPIC): [float(k) for k in ks],
+        ROOT(names.JOINT_STATES_TOPIC): [float(k) for k in ks],
+        ROOT(names.JOINT_TRAJECTORY_TOPIC): [float(k) for k in ks],
+        ROOT(names.CONTROLLER_STATE_TOPIC): [f"state {k}" for k in ks if k % 10 == 0],
     }
 
 
 def key(topic: str, msg) -> object:
-    if topic == names.WRENCH_TOPIC:
+    if topic == ROOT(names.WRENCH_TOPIC):
         return float(msg.wrench.force.z)
-    if topic == names.JOINT_STATES_TOPIC:
+    if topic == ROOT(names.JOINT_STATES_TOPIC):
         return float(msg.position[2])
-    if topic == names.JOINT_TRAJECTORY_TOPIC:
+    if topic == ROOT(names.JOINT_TRAJECTORY_TOPIC):
         return float(msg.points[0].effort[0])
     return msg.data
 
@@ -363,7 +367,7 @@ def test_the_plan_info_is_recorded_and_the_metrics_use_the_predicted_apex(
         with open(path, "rb") as handle:
             reader = make_reader(handle, decoder_factories=[DecoderFactory()])
             for _, channel, _, msg in reader.iter_decoded_messages(log_time_order=False):
-                if channel.topic == names.JUMP_PLAN_INFO_TOPIC:
+                if channel.topic == ROOT(names.JUMP_PLAN_INFO_TOPIC):
                     infos.append(json.loads(msg.data))
     (info,) = infos
     assert info["model"] == "detailed_leg" and info["predicted_apex_m"] == plan.h_max_m

@@ -14,15 +14,27 @@ against the pybullet stand, docs/hardware.md). ``--timing lockstep`` runs the br
 lockstep (sim and hil) and the controller with ``timing: lockstep`` (one answer per joint
 state) and ``use_sim_time``.
 The controller owns every gain (they travel with its setpoints): the bridge gets none.
+
+``--namespace leg1`` starts every node under ``/leg1`` (``-r __ns:=/leg1``): the contract's
+relative names become ``/leg1/joint_states``, ``/leg1/qddleg/optimise`` ..., the nodes
+``/leg1/controller`` ..., the bag's topics ``/leg1/...``, and ``/clock`` is remapped to
+``/leg1/clock`` in every node (``qddleg_msgs_py.names.namespace_arguments``), so a second
+stack under ``leg2`` runs beside it on the same domain, each on its own (lockstep) clock. The
+package's parameter files name their node without a namespace (``controller:``), which ROS
+reads as ``/controller``; for a namespaced set bringup hands each node a copy with its
+sections renamed into the namespace (``/leg1/controller:``; ``/**`` sections stay as they are)
+(:func:`namespaced_params_file`).
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -31,6 +43,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from qddleg_core.leg import config_path
+from qddleg_msgs_py.names import namespace_arguments, normalise_namespace
 from qddleg_ros.node_support import (
     MIDDLEWARE_DEAF_EXIT_CODE,
     PARENT_PID_ENVIRONMENT,
@@ -70,15 +83,48 @@ class NodeSpec:
     subcommand: str
     params_file: Path | None
     overrides: dict[str, Any] = field(default_factory=dict)
+    namespace: str = "/"
 
     def argv(self) -> list[str]:
         """The command line."""
         argv = [sys.executable, "-m", "qddleg_ros.cli", self.subcommand, "--ros-args"]
+        argv += namespace_arguments(self.namespace)
         if self.params_file is not None:
             argv += ["--params-file", str(self.params_file)]
         for key, value in self.overrides.items():
             argv += ["-p", f"{key}:={_format(value)}"]
         return argv
+
+
+def namespaced_params_file(path: Path, namespace: str) -> Path:
+    """A copy of parameter file ``path`` whose node sections are in ``namespace``.
+
+    Each top-level key that is a plain node name (``controller``, which ROS reads as
+    ``/controller``) becomes ``/<namespace>/controller``; absolute and wildcard keys
+    (``/**``) stay. The copy goes to ``<tmp>/qddleg-params/``, named by the source's content
+    (the same file and namespace give the same copy). ``path`` itself in the root namespace.
+    """
+    import yaml
+
+    ns = normalise_namespace(namespace)
+    if ns == "/":
+        return path
+    text = path.read_text()
+    data = yaml.safe_load(text)
+    if not isinstance(data, dict):
+        return path  # not a parameter file: the node reports it
+    renamed = {
+        (key if str(key).startswith("/") else f"{ns}/{key}"): value for key, value in data.items()
+    }
+    digest = hashlib.sha1(f"{ns}\n{text}".encode()).hexdigest()[:12]
+    folder = Path(tempfile.gettempdir()) / "qddleg-params"
+    folder.mkdir(parents=True, exist_ok=True)
+    target = folder / f"{path.stem}-{ns.strip('/').replace('/', '_')}-{digest}.yaml"
+    if not target.exists():
+        partial = target.with_suffix(f".{os.getpid()}.tmp")
+        partial.write_text(yaml.safe_dump(renamed, sort_keys=False))
+        partial.replace(target)
+    return target
 
 
 def node_set(
@@ -89,13 +135,16 @@ def node_set(
     skip: Iterable[str] = (),
     extra: dict[str, dict[str, Any]] | None = None,
     params_files: dict[str, str] | None = None,
+    namespace: str | None = None,
 ) -> list[NodeSpec]:
     """The :class:`NodeSpec` list of a set with the overrides the options imply.
 
     ``params_files`` replaces a node's parameter file (``{"hardware-bridge":
     "hardware_bridge_sim.yaml"}``: a path, or a name in config/; a relative path is found in
     the current directory, else in the package's config/, and handed on as an absolute path).
+    ``namespace`` puts every node into it (see the module docstring; ValueError if invalid).
     """
+    ns = normalise_namespace(namespace)
     if kind not in SETS:
         raise ValueError(f"unknown set {kind!r}; known: {sorted(SETS)}")
     specs = []
@@ -133,7 +182,8 @@ def node_set(
         if lockstep and subcommand in ("controller", "force-logger"):
             overrides["use_sim_time"] = True
         overrides.update((extra or {}).get(subcommand, {}))
-        specs.append(NodeSpec(subcommand, subcommand, path, overrides))
+        specs.append(NodeSpec(subcommand, subcommand, namespaced_params_file(path, ns),
+                              overrides, ns))
     return specs
 
 
@@ -366,6 +416,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="use FILE (path or name in config/) as NODE's parameter file, e.g. "
         "hardware-bridge=hardware_bridge_sim.yaml for simulated drives and a fake F/T sensor",
     )
+    parser.add_argument(
+        "--namespace", default="",
+        help="run the set under this ROS namespace (e.g. leg1: /leg1/joint_states, "
+        "/leg1/controller, /leg1/clock); a second stack under another namespace runs beside it",
+    )
     parser.add_argument("--log", type=Path, default=None, help="also write the output here")
     parser.add_argument(
         "--stop-timeout", type=float, default=5.0, help="grace time per signal (s)"
@@ -392,7 +447,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 )
             params_files[node] = file_name
         specs = node_set(
-            args.set, args.leg or None, mode, args.timing, args.skip, extra, params_files
+            args.set, args.leg or None, mode, args.timing, args.skip, extra, params_files,
+            args.namespace,
         )
     except ValueError as error:
         print(f"qddleg bringup: {error}", file=sys.stderr)

@@ -3,8 +3,10 @@
 The PyPI route has no ``ros2`` CLI; this stands in for ``ros2 service call`` on the contract's
 std_srvs services: ``optimise``, ``jump``, ``stop``, ``reset``, ``tare``, ``record/start``,
 ``record/stop`` (Trigger) and ``enable true|false`` (SetBool). A full service name
-(``/qddleg/optimise``) works too. Exit code 0 when the service replied success, 1 when it
-replied failure, 2 when it could not be reached or the arguments are wrong.
+(``/qddleg/optimise``) works too. ``--namespace leg1`` calls the stack started with
+``qddleg bringup --namespace leg1`` (``/leg1/qddleg/optimise``). Exit code 0 when the service
+replied success, 1 when it replied failure, 2 when it could not be reached or the arguments
+are wrong.
 """
 
 from __future__ import annotations
@@ -30,8 +32,9 @@ SETBOOL_SERVICES = {"enable": names.ENABLE_SERVICE}
 
 
 def resolve(service: str) -> tuple[str, str]:
-    """``(full service name, "trigger" | "setbool")`` for a short or full name."""
-    short = service.removeprefix("/qddleg/")
+    """``(contract service name, "trigger" | "setbool")`` for a short or full name (the
+    contract's names are relative: ``qddleg/optimise``, resolved in the caller's namespace)."""
+    short = service.removeprefix("/").removeprefix("qddleg/")
     if short in TRIGGER_SERVICES:
         return TRIGGER_SERVICES[short], "trigger"
     if short in SETBOOL_SERVICES:
@@ -61,6 +64,10 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
         "value", nargs="?", choices=("true", "false"), help="for enable: true or false"
     )
     parser.add_argument(
+        "--namespace", default="",
+        help="namespace of the stack to call (e.g. leg1, as given to bringup --namespace)",
+    )
+    parser.add_argument(
         "--timeout", type=positive_seconds, default=30.0,
         help="seconds (> 0) to wait for the service and its reply (default %(default)s)",
     )
@@ -76,6 +83,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as error:
         print(f"qddleg call: {error}", file=sys.stderr)
         return 2
+    try:
+        namespace = names.normalise_namespace(args.namespace)
+    except ValueError as error:
+        print(f"qddleg call: {error}", file=sys.stderr)
+        return 2
+    service_name = names.namespaced(namespace, service_name)
     if kind == "setbool" and args.value is None:
         print(f"qddleg call: {args.service} needs true or false", file=sys.stderr)
         return 2

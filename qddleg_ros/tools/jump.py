@@ -53,6 +53,7 @@ from qddleg_core.controller import plan_trajectory
 from qddleg_core.leg import LegDescription, config_path, load_leg_description
 from qddleg_core.plan import JumpPlan
 from qddleg_core.trajectory import SetpointTrajectory, TrajectoryPlayer
+from qddleg_msgs_py.names import normalise_namespace
 from qddleg_ros.tools.bringup import ProcessSet, node_set
 
 THESIS_TAU_MAX_NM = 9.7
@@ -79,7 +80,9 @@ class JumpError(RuntimeError):
 class Monitor:
     """An in-process rclpy node that records the streams and calls the services."""
 
-    def __init__(self) -> None:
+    def __init__(self, namespace: str | None = None) -> None:
+        """``namespace``: the stack's (``qddleg bringup --namespace``); the contract's
+        relative names resolve in it, as in the stack's own nodes."""
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import WrenchStamped
@@ -94,7 +97,11 @@ class Monitor:
         self._rclpy = rclpy
         self.context = Context()
         rclpy.init(context=self.context)
-        self.node = rclpy.create_node("qddleg_jump", context=self.context)
+        self.namespace = names.normalise_namespace(namespace)
+        self.node = rclpy.create_node(
+            "qddleg_jump", context=self.context, namespace=self.namespace,
+            cli_args=["--ros-args", *names.namespace_arguments(self.namespace)],
+        )
         self.lock = threading.Lock()
         self.states: list[tuple[float, list[float], list[float], list[float]]] = []
         self.wrenches: list[tuple[float, float, float]] = []
@@ -283,10 +290,10 @@ class Monitor:
         from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
         from rcl_interfaces.srv import SetParameters
 
-        client = self.node.create_client(SetParameters, f"/{node_name}/set_parameters")
+        client = self.node.create_client(SetParameters, f"{node_name}/set_parameters")
         try:
             if not client.wait_for_service(timeout_sec=timeout_s):
-                raise JumpError(f"/{node_name}/set_parameters did not appear")
+                raise JumpError(f"{client.srv_name} did not appear")
             request = SetParameters.Request()
             for name, value in values.items():
                 request.parameters.append(
@@ -301,7 +308,7 @@ class Monitor:
             deadline = time.monotonic() + timeout_s
             while not future.done():
                 if time.monotonic() > deadline:
-                    raise JumpError(f"/{node_name}/set_parameters did not answer")
+                    raise JumpError(f"{client.srv_name} did not answer")
                 time.sleep(0.01)
             for result in future.result().results:
                 if not result.successful:
@@ -724,7 +731,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     params_files = ({"hardware-bridge": HIL_DRIVE_CONFIGS[args.hil_drives]}
                     if args.stand == "hil" else None)
     specs = node_set(STAND_SETS.get(args.stand, "sim"), str(leg_path), args.command_mode,
-                     args.timing, extra=extra, params_files=params_files)
+                     args.timing, extra=extra, params_files=params_files,
+                     namespace=args.namespace)
     log_path = out / "nodes.log"
     log_path.write_text("")
     echo = (lambda line: print(line, flush=True)) if args.verbose else None
@@ -738,6 +746,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "target_apex_m": args.target_apex,
         "nodes_log": str(log_path),
         "ros_domain_id": int(os.environ["ROS_DOMAIN_ID"]),
+        "namespace": normalise_namespace(args.namespace),
     }
     start_wall = time.monotonic()
     processes = ProcessSet(specs, echo=echo, log_path=log_path)
@@ -746,7 +755,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     runs: list[dict[str, Any]] = []
     try:
         processes.start()
-        monitor = Monitor()
+        monitor = Monitor(args.namespace)
         from qddleg_msgs_py import names
 
         started = monitor.call(names.RECORD_START_SERVICE, timeout_s=60.0)
@@ -820,7 +829,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         try:
             from qddleg_ros.tools.report import report
 
-            bag_summary = report(Path(bag), figures)
+            bag_summary = report(Path(bag), figures, namespace=args.namespace)
             listed = bag_summary.get("figures", [])
             summary["figures"] += (
                 [str(figures / p) for p in listed] if isinstance(listed, list) else []
@@ -901,6 +910,13 @@ def _count(text: str) -> int:
     return value
 
 
+def _namespace(text: str) -> str:
+    try:
+        return normalise_namespace(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command-line options."""
     parser = argparse.ArgumentParser(prog="qddleg jump", description=__doc__.split("\n")[0])
@@ -922,6 +938,11 @@ def build_parser() -> argparse.ArgumentParser:
         "rate; effort: the controller closes the PD per joint state (lockstep only)",
     )
     parser.add_argument("--timing", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument(
+        "--namespace", type=_namespace, default="/",
+        help="run the stack under this ROS namespace (e.g. leg1, as bringup --namespace): "
+        "a second 'qddleg jump --namespace leg2' may run beside it on the same domain",
+    )
     parser.add_argument(
         "--timeout", type=_positive, default=180.0, help="wall time for each jump (s)"
     )

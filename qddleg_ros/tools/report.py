@@ -51,13 +51,42 @@ from qddleg_msgs_py.names import (
     JUMP_PLAN_INFO_TOPIC,
     JUMP_PLAN_TOPIC,
     WRENCH_TOPIC,
+    namespaced,
+    normalise_namespace,
 )
 
-WRENCH = WRENCH_TOPIC
-JOINT_STATES = JOINT_STATES_TOPIC
-JOINT_TRAJECTORY = JOINT_TRAJECTORY_TOPIC
-JUMP_PLAN = JUMP_PLAN_TOPIC
-JUMP_PLAN_INFO = JUMP_PLAN_INFO_TOPIC
+REPORT_TOPICS = (WRENCH_TOPIC, JOINT_STATES_TOPIC, JOINT_TRAJECTORY_TOPIC, JUMP_PLAN_TOPIC,
+                 JUMP_PLAN_INFO_TOPIC)
+"""The contract's relative names the report reads, in the bag under the recording stack's
+namespace (``/joint_states``, or ``/leg1/joint_states`` from a stack under ``leg1``)."""
+
+
+def stack_namespaces(topics: Any) -> list[str]:
+    """Namespaces in which ``topics`` (a bag's topic names) hold a stack's wrench or joint
+    states, sorted (``["/"]`` for a stack in the root namespace)."""
+    found = set()
+    for topic in topics:
+        for name in (WRENCH_TOPIC, JOINT_STATES_TOPIC):
+            if topic == "/" + name:
+                found.add("/")
+            elif topic.endswith("/" + name):
+                found.add(topic[: -len(name) - 1])
+    return sorted(found)
+
+
+def choose_namespace(topics: Any, namespace: str | None) -> str:
+    """The namespace to report on: ``namespace`` if given, else the bag's only stack's.
+
+    Raises:
+        ValueError: no namespace given and the bag holds several stacks.
+    """
+    if namespace is not None:
+        return normalise_namespace(namespace)
+    found = stack_namespaces(topics)
+    if len(found) > 1:
+        raise ValueError(f"the bag holds the topics of several stacks {found}: choose one "
+                         "with --namespace")
+    return found[0] if found else "/"
 
 
 def _stamp(msg: Any) -> float:
@@ -72,6 +101,8 @@ class Streams:
     force: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     state_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     state_names: list[str] = field(default_factory=list)
+    namespace: str = "/"
+    """The recording stack's namespace whose topics were read."""
     position: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     velocity: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     effort: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
@@ -112,8 +143,9 @@ def plan_description(plan: JumpPlan) -> dict[str, Any]:
     }
 
 
-def read_streams(bag: Path) -> Streams:
-    """Read the report topics of ``bag`` (folder or single storage file)."""
+def read_streams(bag: Path, namespace: str | None = None) -> Streams:
+    """Read the report topics of ``bag`` (folder or single storage file) of the stack in
+    ``namespace`` (default: the bag's only stack, :func:`choose_namespace`)."""
     from rosbags.highlevel import AnyReader
 
     out = Streams()
@@ -125,9 +157,12 @@ def read_streams(bag: Path) -> Streams:
         out.start_ns, out.duration_ns = int(reader.start_time), int(reader.duration)
         out.counts = {c.topic: 0 for c in reader.connections}
         out.types = {c.topic: c.msgtype for c in reader.connections}
+        out.namespace = choose_namespace(out.types, namespace)
+        wrench_topic, states_topic, trajectory_topic, plan_topic, info_topic = (
+            namespaced(out.namespace, name) for name in REPORT_TOPICS)
         wanted = [
             c for c in reader.connections
-            if c.topic in (WRENCH, JOINT_STATES, JOINT_TRAJECTORY, JUMP_PLAN, JUMP_PLAN_INFO)
+            if c.topic in (wrench_topic, states_topic, trajectory_topic, plan_topic, info_topic)
         ]
         pairing = PlanPairing()
         for connection in reader.connections:
@@ -139,11 +174,11 @@ def read_streams(bag: Path) -> Streams:
                 out.rejected += 1
                 continue
             topic, msgtype = connection.topic, connection.msgtype
-            if topic == WRENCH and msgtype == "geometry_msgs/msg/WrenchStamped":
+            if topic == wrench_topic and msgtype == "geometry_msgs/msg/WrenchStamped":
                 wrench_t.append(_stamp(msg))
                 f = msg.wrench.force
                 force.append([f.x, f.y, f.z])
-            elif topic == JOINT_STATES and msgtype == "sensor_msgs/msg/JointState":
+            elif topic == states_topic and msgtype == "sensor_msgs/msg/JointState":
                 names = list(msg.name)
                 if not out.state_names:
                     out.state_names = names
@@ -155,7 +190,7 @@ def read_streams(bag: Path) -> Streams:
                 state_t.append(_stamp(msg))
                 for key in rows:
                     rows[key].append([float(v) for v in getattr(msg, key)])
-            elif topic == JOINT_TRAJECTORY and msgtype == "trajectory_msgs/msg/JointTrajectory":
+            elif topic == trajectory_topic and msgtype == "trajectory_msgs/msg/JointTrajectory":
                 try:
                     trajectory = setpoint_trajectory_from_msg(msg)
                 except ValueError:  # MessageError
@@ -165,7 +200,7 @@ def read_streams(bag: Path) -> Streams:
                 if math.isnan(start):
                     start = state_t[-1] if state_t else _stamp(msg)
                 out.trajectories.append((float(start), trajectory))
-            elif topic == JUMP_PLAN and msgtype == "trajectory_msgs/msg/JointTrajectory":
+            elif topic == plan_topic and msgtype == "trajectory_msgs/msg/JointTrajectory":
                 try:
                     update = pairing.add_plan(msg)
                 except ValueError:  # MessageError
@@ -173,7 +208,7 @@ def read_streams(bag: Path) -> Streams:
                     continue
                 out.plans.append((_stamp(msg), update.plan))
                 out.plan_notes.append(update.note)
-            elif topic == JUMP_PLAN_INFO and msgtype == "std_msgs/msg/String":
+            elif topic == info_topic and msgtype == "std_msgs/msg/String":
                 try:
                     described = pairing.add_info(msg)
                 except ValueError:  # MessageError: malformed, or not this plan's
@@ -393,16 +428,20 @@ def _clean(value: Any) -> Any:
     return value
 
 
-def report(bag: Path, out: Path, config: ContactConfig | None = None) -> dict[str, Any]:
-    """Write the figures and ``summary.json`` of ``bag`` into ``out``; returns the summary."""
+def report(bag: Path, out: Path, config: ContactConfig | None = None,
+           namespace: str | None = None) -> dict[str, Any]:
+    """Write the figures and ``summary.json`` of ``bag`` into ``out``; returns the summary.
+
+    ``namespace``: the stack whose topics to read (default: the bag's only one)."""
     config = config or ContactConfig()
     out.mkdir(parents=True, exist_ok=True)
-    streams = read_streams(bag)
+    streams = read_streams(bag, namespace)
     jumps = jump_metrics(streams, config)
     figures = _figures(streams, jumps, config, out)
     plan = streams.plans[-1][1] if streams.plans else None
     summary: dict[str, Any] = {
         "bag": str(bag),
+        "namespace": streams.namespace,
         "start_time_ns": streams.start_ns,
         "duration_s": streams.duration_ns * 1e-9,
         "message_counts": streams.counts,
@@ -474,6 +513,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--contact-on", type=float, default=ContactConfig.contact_on_n)
     parser.add_argument("--contact-off", type=float, default=ContactConfig.contact_off_n)
     parser.add_argument("--push-on", type=float, default=ContactConfig.push_on_n)
+    parser.add_argument("--namespace", default=None,
+                        help="the stack whose topics to report (e.g. leg1; default: the bag's "
+                             "only stack, /leg1/joint_states or /joint_states)")
     args = parser.parse_args(argv[1:])
     if not args.bag.exists():
         print(f"qddleg report: {args.bag} does not exist", file=sys.stderr)
@@ -491,7 +533,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     try:
         config = ContactConfig(args.contact_on, args.contact_off, args.push_on)
-        summary = report(args.bag, args.out, config)
+        summary = report(args.bag, args.out, config, args.namespace)
     except Exception as error:  # noqa: BLE001 - a CLI reports, it does not trace back
         hint = (f" ({args.bag} looks unfinished or damaged: try --recover)"
                 if needs_recovery(args.bag) else "")
