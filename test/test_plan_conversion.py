@@ -335,7 +335,7 @@ def test_pairing_in_either_order(info_first: bool) -> None:
         assert update.described and not update.redescribed and update.note == ""
     else:
         first = pairing.add_plan(plan_msg)
-        assert not first.described and "no /qddleg/jump_plan_info" in first.note
+        assert not first.described and "no qddleg/jump_plan_info" in first.note
         assert first.plan.h_max_m == pytest.approx(plan.take_off_apex_m)  # the fallback
         update = pairing.add_info(info_msg)
         assert update is not None and update.described and update.redescribed

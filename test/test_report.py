@@ -269,7 +269,7 @@ def test_report_of_a_plan_without_info_says_so(tmp_path, capsys):
     out = tmp_path / "report"
     assert report.main(["qddleg-report", str(bag), "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "plan: model unknown" in printed and "no /qddleg/jump_plan_info" in printed
+    assert "plan: model unknown" in printed and "no qddleg/jump_plan_info" in printed
     summary = json.loads((out / "summary.json").read_text())
     assert not summary["plan"]["described"] and summary["plan"]["model"] is None
     assert summary["plan"]["predicted_apex_m"] == pytest.approx(plan.take_off_apex_m)

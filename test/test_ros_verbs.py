@@ -56,6 +56,10 @@ def graph(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, object
 def qddleg(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
     """Run ``qddleg ARGV`` in this process: (exit code, stdout, stderr)."""
     capsys.readouterr()
+    if "--help" not in argv and "--spin-time" not in argv:
+        # the verbs wait for their topic or node themselves, and the listings are repeated
+        # (until): a short discovery wait keeps the module's time down
+        argv = (*argv, "--spin-time", "0.2")
     code = cli.main(list(argv))
     out, err = capsys.readouterr()
     return code, out, err
