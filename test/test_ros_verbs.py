@@ -60,6 +60,8 @@ def qddleg(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, st
         # the verbs wait for their topic or node themselves, and the listings are repeated
         # (until): a short discovery wait keeps the module's time down
         argv = (*argv, "--spin-time", "0.2")
+    if argv[0] == "param" and "--help" not in argv and "--timeout" not in argv:
+        argv = (*argv, "--timeout", "20")  # a loaded machine: discovery may take seconds
     code = cli.main(list(argv))
     out, err = capsys.readouterr()
     return code, out, err
@@ -210,7 +212,7 @@ def test_param_on_a_project_node_shows_its_refusal_reason(graph, capsys) -> None
     # the real command: its exit code and the node's reason (the hysteresis check)
     result = subprocess.run(
         [sys.executable, "-m", "qddleg_ros.cli", "param", "set", "/force_logger",
-         "contact_off_n", "5.0"],
+         "contact_off_n", "5.0", "--timeout", "20"],
         capture_output=True, text=True, env=ros_env(), cwd=REPO, timeout=60,
     )
     assert result.returncode == 1, result.stdout + result.stderr
