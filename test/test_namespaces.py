@@ -61,6 +61,15 @@ def test_the_report_chooses_the_bags_stack() -> None:
     assert choose_namespace(both, "leg2") == "/leg2"
 
 
+def test_call_resolves_in_the_namespace() -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "qddleg_ros.cli", "call", "stop", "--namespace", "leg9",
+         "--timeout", "0.5"], capture_output=True, text=True, env=ros_env(), cwd=REPO,
+        timeout=60)
+    assert result.returncode == 2
+    assert "/leg9/qddleg/stop is not available" in result.stderr
+
+
 def _bag_topics(bag: Path) -> dict[str, list[float]]:
     """Topic -> header stamps (or [] for stamp-less types) from a bag's MCAP files."""
     out: dict[str, list[float]] = {}
@@ -96,6 +105,12 @@ def test_two_namespaced_lockstep_stacks_jump_at_once_and_record_apart(tmp_path) 
             [sys.executable, "-m", "qddleg_ros.cli", "param", "get", "/leg2/controller",
              "timing"], capture_output=True, text=True, env=ros_env(), cwd=REPO, timeout=60)
         assert result.stdout == "String value is: lockstep\n", result.stderr
+        # qddleg call --namespace reaches leg1's force logger only: its bag closes now
+        result = subprocess.run(
+            [sys.executable, "-m", "qddleg_ros.cli", "call", "record/stop", "--namespace",
+             "leg1"], capture_output=True, text=True, env=ros_env(), cwd=REPO, timeout=60)
+        assert result.returncode == 0, result.stdout + result.stderr
+        assert result.stdout.startswith("/leg1/qddleg/record/stop: success=True")
         apexes = {leg: stacks[leg].apex_after(pushes[leg]) for leg in legs}
     finally:
         for stack in reversed(entered):
