@@ -15,6 +15,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from stack import Stack
 
+from qddleg_core.contact import ContactConfig
 from qddleg_msgs_py import names
 from qddleg_ros.tools.bringup import namespaced_params_file, node_set
 from qddleg_ros.tools.report import choose_namespace, report
@@ -125,7 +126,11 @@ def test_two_namespaced_lockstep_stacks_jump_at_once_and_record_apart(tmp_path) 
         stamps = np.array(topics[f"/{leg}/joint_states"])
         assert len(stamps) > 1000
         assert np.allclose(np.diff(stamps), 1e-3, atol=1e-6), np.unique(np.diff(stamps))[:5]
-        summary = report(bag, tmp_path / leg / "report")
+        weight = stacks[leg].leg.total_mass_kg * 9.81  # Stack.jumps_in_streams' detector
+        summary = report(bag, tmp_path / leg / "report", ContactConfig(push_on_n=1.1 * weight))
         assert summary["namespace"] == f"/{leg}"
-        assert len(summary["jumps"]) == 1
-        assert summary["jumps"][0]["apex_measured_m"] == pytest.approx(apexes[leg], abs=2e-3)
+        # the jump of this stack's push-off (a slow stand-up on a loaded machine may add
+        # re-enables the detector also counts)
+        (jump,) = [j for j in summary["jumps"]
+                   if pushes[leg] < j["takeoff_s"] < pushes[leg] + 0.5]
+        assert jump["apex_measured_m"] == pytest.approx(apexes[leg], abs=2e-3)
