@@ -57,8 +57,8 @@ def qddleg(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, st
     """Run ``qddleg ARGV`` in this process: (exit code, stdout, stderr)."""
     capsys.readouterr()
     if "--help" not in argv and "--spin-time" not in argv:
-        # the verbs wait for their topic or node themselves, and the listings are repeated
-        # (until): a short discovery wait keeps the module's time down
+        # the verbs wait for their topic or node themselves, and every listing is repeated
+        # until complete (until): a short discovery wait keeps the module's time down
         argv = (*argv, "--spin-time", "0.2")
     if argv[0] == "param" and "--help" not in argv and "--timeout" not in argv:
         argv = (*argv, "--timeout", "20")  # a loaded machine: discovery may take seconds
@@ -123,7 +123,7 @@ def test_topic_list_info_and_echo_of_a_foreign_talker(graph, capsys) -> None:
     assert code == 0, out
     assert "/latched_state [sensor_msgs/msg/JointState]" in out.splitlines()
     assert "/chatter [std_msgs/msg/String]" in out.splitlines()
-    code, out, _ = qddleg(capsys, "topic", "list")
+    code, out, _ = until(capsys, lambda o: "/chatter" in o.splitlines(), "topic", "list")
     assert "/chatter" in out.splitlines() and "[" not in out
 
     code, out, _ = qddleg(capsys, "topic", "info", "/chatter")
@@ -226,8 +226,8 @@ def test_param_on_a_project_node_shows_its_refusal_reason(graph, capsys) -> None
     parameters = yaml.safe_load(out)["/force_logger"]["ros__parameters"]
     assert parameters["contact_off_n"] == 0.5 and parameters["autostart"] is False
     assert parameters["output_dir"] == str(graph["folder"])
-    code, out, err = until(capsys, lambda o: "/force_logger:" in o.splitlines(),
-                           "param", "list")
+    code, out, err = until(capsys, lambda o: {"/force_logger:", "/talker:"} <= set(
+        o.splitlines()), "param", "list")
     lines = out.splitlines()
     assert "/force_logger:" in lines and "/talker:" in lines, out + err
     assert "  contact_on_n" in lines
