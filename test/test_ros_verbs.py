@@ -238,7 +238,8 @@ def test_node_service_and_project_topics(graph, capsys) -> None:
                          "node", "list")
     assert code == 0 and out.splitlines() == sorted(out.splitlines())
     assert not any(line.startswith("/_") for line in out.splitlines())  # itself hidden
-    code, out, _ = qddleg(capsys, "node", "info", "/talker")
+    code, out, _ = until(capsys, lambda o: "/chatter: std_msgs/msg/String" in o,
+                         "node", "info", "/talker")
     assert code == 0
     sections = out.split("  Publishers:\n")[1].split("  Service Servers:\n")
     assert "    /chatter: std_msgs/msg/String" in sections[0].splitlines()

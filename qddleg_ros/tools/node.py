@@ -2,8 +2,9 @@
 
 * ``list [-a] [-c]`` -- the full names of the nodes on the domain, sorted (``-a``: hidden ones
   too, e.g. the CLI's own ``_qddleg_cli_<pid>``; ``-c``: only their number).
-* ``info NODE [--include-hidden]`` -- its subscribers, publishers, service servers and
-  clients, action servers and clients, each ``name: type``, as ``ros2 node info`` prints them.
+* ``info NODE [--include-hidden]`` -- (waiting up to 5 s for it to appear) its subscribers,
+  publishers, service servers and clients, action servers and clients, each ``name: type``,
+  as ``ros2 node info`` prints them.
 
 On a full ROS 2 install ``ros2 node ...`` does the same.
 """
@@ -16,6 +17,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from qddleg_ros.tools._ros_cli import (
+    TOPIC_WAIT_S,
     CliError,
     add_node_arguments,
     cli_node,
@@ -53,6 +55,8 @@ def run_info(args: argparse.Namespace) -> int:
 
     with cli_node(args) as node:
         full_name = args.node_name
+        if node.wait_for_node(full_name, TOPIC_WAIT_S, include_hidden=True):
+            node.settle()  # its endpoints are discovered over a while too
         count = node.node_names(True).count(full_name)
         if count == 0:
             raise CliError(f"Unable to find node '{full_name}'")
