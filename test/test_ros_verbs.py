@@ -15,6 +15,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,30 +28,40 @@ from qddleg_ros.tools.topic import BandwidthStatistics, RateStatistics, format_r
 TALKER_RATE_HZ = 20.0
 
 
-@pytest.fixture(scope="module")
-def graph(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, object]]:
-    """The foreign talker and a force logger (not recording), running for the module."""
-    folder = tmp_path_factory.mktemp("verbs")
-    log = open(folder / "talker.log", "wb")  # noqa: SIM115 - closed below
-    talker = subprocess.Popen(
-        [sys.executable, str(REPO / "test" / "foreign_talker.py"), "--ros-args", "-p",
-         f"rate_hz:={TALKER_RATE_HZ}"],
-        stdout=log, stderr=subprocess.STDOUT, env=ros_env(), cwd=folder,
-        start_new_session=True,
-    )
-    logger = NodeProcess("force-logger", "--ros-args", "-p", f"output_dir:={folder}",
-                         "-p", "autostart:=false", log_path=folder / "logger.log")
+def _stop(process: subprocess.Popen[bytes]) -> None:
+    process.send_signal(signal.SIGINT)
     try:
-        yield {"talker": talker, "logger": logger, "folder": folder}
-    finally:
-        logger.stop()
-        talker.send_signal(signal.SIGINT)
+        process.wait(10)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait(5)
+
+
+@pytest.fixture
+def talker(tmp_path: Path) -> Iterator[subprocess.Popen[bytes]]:
+    """The foreign talker (plain rclpy), a ``python`` process of its own."""
+    with open(tmp_path / "talker.log", "wb") as log:
+        process = subprocess.Popen(
+            [sys.executable, str(REPO / "test" / "foreign_talker.py"), "--ros-args", "-p",
+             f"rate_hz:={TALKER_RATE_HZ}"],
+            stdout=log, stderr=subprocess.STDOUT, env=ros_env(), cwd=tmp_path,
+            start_new_session=True,
+        )
         try:
-            talker.wait(10)
-        except subprocess.TimeoutExpired:
-            talker.kill()
-            talker.wait(5)
-        log.close()
+            yield process
+        finally:
+            _stop(process)
+
+
+@pytest.fixture
+def logger(tmp_path: Path) -> Iterator[NodeProcess]:
+    """A project node: the force logger, not recording."""
+    node = NodeProcess("force-logger", "--ros-args", "-p", f"output_dir:={tmp_path}",
+                       "-p", "autostart:=false", log_path=tmp_path / "logger.log")
+    try:
+        yield node
+    finally:
+        node.stop()
 
 
 def qddleg(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
@@ -117,7 +128,7 @@ def test_bandwidth_statistics() -> None:
 # --- against running nodes ------------------------------------------------------------
 
 
-def test_topic_list_info_and_echo_of_a_foreign_talker(graph, capsys) -> None:
+def test_topic_list_info_echo_and_hz_of_a_foreign_talker(talker, capsys) -> None:
     code, out, _ = until(capsys, lambda o: "/chatter [std_msgs/msg/String]" in o,
                          "topic", "list", "-t")
     assert code == 0, out
@@ -151,8 +162,12 @@ def test_topic_list_info_and_echo_of_a_foreign_talker(graph, capsys) -> None:
     code, _, err = qddleg(capsys, "topic", "info", "/no_such_topic", "--spin-time", "0")
     assert code == 1 and "Unknown topic '/no_such_topic'" in err
 
+    # the last hz report spans 20 intervals of the talker's 50 ms timer
+    assert _hz_reports()[-1] == pytest.approx(TALKER_RATE_HZ, rel=0.15)
 
-def test_topic_hz_reports_the_talkers_rate(graph) -> None:
+
+def _hz_reports() -> list[float]:
+    """``qddleg topic hz /chatter --window 20`` as a user runs it: three reports, Ctrl-C."""
     process = subprocess.Popen(
         [sys.executable, "-m", "qddleg_ros.cli", "topic", "hz", "/chatter", "--window", "20"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ros_env(), cwd=REPO,
@@ -171,11 +186,10 @@ def test_topic_hz_reports_the_talkers_rate(graph) -> None:
     _, err = process.communicate(timeout=15)
     assert process.returncode == 0, err
     assert len(reports) == 3, err
-    # the last report spans 20 intervals of the talker's 50 ms timer
-    assert reports[-1] == pytest.approx(TALKER_RATE_HZ, rel=0.15)
+    return reports
 
 
-def test_param_get_set_dump_on_the_foreign_talker(graph, capsys) -> None:
+def test_param_get_set_dump_on_the_foreign_talker(talker, capsys) -> None:
     code, out, err = until(capsys, lambda o: "rate_hz" in o, "param", "list", "/talker")
     assert code == 0, err
     assert [line.strip() for line in out.splitlines()] == sorted(
@@ -205,7 +219,7 @@ def test_param_get_set_dump_on_the_foreign_talker(graph, capsys) -> None:
     assert code == 1 and "Node not found" in err
 
 
-def test_param_on_a_project_node_shows_its_refusal_reason(graph, capsys) -> None:
+def test_project_node_refusal_reason_and_the_graph(talker, logger, tmp_path, capsys) -> None:
     code, out, err = until(capsys, lambda o: "Double value is: 1.0" in o,
                            "param", "get", "/force_logger", "contact_off_n")
     assert (code, out) == (0, "Double value is: 1.0\n"), err
@@ -225,15 +239,13 @@ def test_param_on_a_project_node_shows_its_refusal_reason(graph, capsys) -> None
     code, out, _ = qddleg(capsys, "param", "dump", "force_logger")
     parameters = yaml.safe_load(out)["/force_logger"]["ros__parameters"]
     assert parameters["contact_off_n"] == 0.5 and parameters["autostart"] is False
-    assert parameters["output_dir"] == str(graph["folder"])
+    assert parameters["output_dir"] == str(tmp_path)
     code, out, err = until(capsys, lambda o: {"/force_logger:", "/talker:"} <= set(
         o.splitlines()), "param", "list")
     lines = out.splitlines()
     assert "/force_logger:" in lines and "/talker:" in lines, out + err
     assert "  contact_on_n" in lines
 
-
-def test_node_service_and_project_topics(graph, capsys) -> None:
     code, out, _ = until(capsys, lambda o: {"/talker", "/force_logger"} <= set(o.split()),
                          "node", "list")
     assert code == 0 and out.splitlines() == sorted(out.splitlines())
@@ -244,8 +256,8 @@ def test_node_service_and_project_topics(graph, capsys) -> None:
     sections = out.split("  Publishers:\n")[1].split("  Service Servers:\n")
     assert "    /chatter: std_msgs/msg/String" in sections[0].splitlines()
     assert "    /talker/set_parameters: rcl_interfaces/srv/SetParameters" in sections[1]
-    code, out, _ = until(capsys, lambda o: "/qddleg/record/start" in o,
-                         "service", "list", "-t")
+    code, out, _ = until(capsys, lambda o: "/qddleg/record/start" in o
+                         and "/talker/get_parameters" in o, "service", "list", "-t")
     lines = out.splitlines()
     assert "/qddleg/record/start [std_srvs/srv/Trigger]" in lines
     assert "/talker/get_parameters [rcl_interfaces/srv/GetParameters]" in lines
