@@ -27,8 +27,10 @@ class Stack:
     def __init__(self, out: Path, timing: str, skip: tuple[str, ...] = (),
                  logger_autostart: bool = False,
                  viz: dict[str, Any] | None = None,
-                 controller: dict[str, Any] | None = None) -> None:
+                 controller: dict[str, Any] | None = None,
+                 namespace: str | None = None) -> None:
         self.out = out
+        self.namespace = namespace
         self.timing = timing
         self.leg = load_leg_description(LEG_PATH)
         extra = {
@@ -40,7 +42,7 @@ class Stack:
         if viz is not None:  # the live view too (qddleg bringup --viz) with these parameters
             extra["viz"] = viz
         specs = node_set("sim", str(LEG_PATH), "impedance", timing, skip=skip, extra=extra,
-                         viz=viz is not None)
+                         viz=viz is not None, namespace=namespace)
         out.mkdir(parents=True, exist_ok=True)
         self.processes = ProcessSet(specs, echo=None, log_path=out / "nodes.log")
         self.monitor: Monitor | None = None
@@ -48,7 +50,7 @@ class Stack:
 
     def __enter__(self) -> Stack:
         self.processes.start()
-        self.monitor = Monitor()
+        self.monitor = Monitor(self.namespace)
         from diagnostic_msgs.msg import DiagnosticArray
 
         from qddleg_msgs_py import qos
