@@ -49,6 +49,7 @@ from qddleg_core import GRAVITY_M_S2, bezier
 from qddleg_core.errors import ConfigError
 from qddleg_core.kinematics import foot_jacobian, knee_extensor_pose
 from qddleg_core.optimisation._plan import plan_from_solution
+from qddleg_core.optimisation._reduced_ipm import ReducedInteriorPoint, ReducedKneeExtensorModel
 from qddleg_core.optimisation._reduced_sqp import ReducedSqp
 from qddleg_core.optimisation._warm_start import (
     MONOTONE_TOLERANCE_M,
@@ -84,7 +85,7 @@ DENSE_TORQUE_POINTS_PER_INTERVAL = 3
 Bezier z and F_z and the knee-extensor geometry); with 3 the worst dense excess at N = 50 drops
 from 0.08 % to below 1e-4 of tau_max (docs/optimiser.md)."""
 
-SOLVERS: tuple[str, ...] = ("ipopt", "fast", "sqp")
+SOLVERS: tuple[str, ...] = ("ipopt", "fast", "sqp", "reduced_ipm")
 """Solver choices, both IPOPT on the same NLP: ``ipopt`` (the default and the reference the
 tests compare against) warm-starts with IPOPT's monotone barrier update, ``fast`` with the
 adaptive one (:data:`FAST_WARM_OPTIONS`). Cold solves are the reference's in both (the adaptive
@@ -94,7 +95,11 @@ thesis grid it needs 6 instead of 9 iterations but only 4-18 % less CPU (9.2 vs 
 vs 9.6 ms median in two runs, docs/optimiser.md). ``sqp`` warm-starts a full-step SQP (exact
 Hessian, daqp QP) on the reduced 6-variable NLP (:mod:`._reduced_sqp`); its cold solves and its
 target-apex solves are the reference IPOPT's, and a failed SQP run falls back to the reference
-IPOPT warm solve (``extras["fallback"]``)."""
+IPOPT warm solve (``extras["fallback"]``). ``reduced_ipm`` warm-starts a primal-dual interior
+point method on the same reduced NLP, evaluated in closed form with numpy
+(:mod:`._reduced_ipm`), with the reference's fallback, cold solves and target solves: it
+reaches the reference's optimum to 1e-6 m over the thesis grid where the SQP did not, at about
+a fifth of the reference's warm cost (docs/optimiser.md)."""
 
 FAST_WARM_OPTIONS: dict[str, Any] = {"ipopt.mu_strategy": "adaptive"}
 """IPOPT options of the ``fast`` warm solve on top of the reference warm ones."""
@@ -572,8 +577,14 @@ class KneeExtensorOptimiser:
         self._problem, self._common_options = problem, common
         self._solver_cold, self._solver_warm = self._make_solvers(self.solver)
         self._sqp: ReducedSqp | None = ReducedSqp(self) if self.solver == "sqp" else None
-        # The reduced multipliers of the last SQP solution (its full x, lam_x, lam_g).
-        self._sqp_multipliers: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._ipm: ReducedInteriorPoint | None = (
+            ReducedInteriorPoint(ReducedKneeExtensorModel(self))
+            if self.solver == "reduced_ipm"
+            else None
+        )
+        # The reduced multipliers of the last SQP solution (its full x, lam_x, lam_g), or of the
+        # last interior-point solution (its full x, the constraint multipliers, an empty array).
+        self._reduced_multipliers: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._trajectory = ca.Function("trajectory", [x], [z, zd, fz, tau_hip, tau_knee, h_max])
         self._h_max = ca.Function("h_max", [x], [h_max])
         self._joule_heat = ca.Function("joule_heat", [x], [joule_heat])
@@ -692,7 +703,7 @@ class KneeExtensorOptimiser:
         """Forget the previous solution (the next solve starts cold)."""
         self._previous = None
         self._previous_target = None
-        self._sqp_multipliers = None
+        self._reduced_multipliers = None
 
     def solve(
         self,
@@ -744,13 +755,23 @@ class KneeExtensorOptimiser:
         cold_checked, fallback, start_index = False, False, -1
         if warm is None:
             outcome, iterations, start_index = self._solve_cold(params)
-        elif self._sqp is not None:
-            outcome = self._run_sqp(self._sqp, warm, params)
+        elif self._sqp is not None or self._ipm is not None:
+            if self._sqp is not None:
+                outcome = self._run_sqp(self._sqp, warm, params)
+            else:
+                assert self._ipm is not None
+                outcome = self._run_ipm(self._ipm, warm, params)
             iterations = outcome.iterations
             if not outcome.success:  # the reference IPOPT warm solve (primal start)
                 fallback = True
                 outcome = self._run(self._solver_warm, warm.x, params, {})
                 iterations += outcome.iterations
+            if outcome.needs_cold_check(warm, limits_grew(warm.limits, (tau, omega))):
+                cold, cold_iterations, cold_index = self._solve_cold(params)
+                iterations += cold_iterations
+                cold_checked = True
+                if cold.at_least_as_good_as(outcome):
+                    outcome, start_index = cold, cold_index
         else:
             outcome = self._run(self._solver_warm, warm.x, params, warm.multipliers())
             iterations = outcome.iterations
@@ -961,8 +982,9 @@ class KneeExtensorOptimiser:
         ``warm`` is its last solution); the outcome's ``x`` is the full decision vector (joints
         by the closed-form inverse kinematics), its multipliers the reduced ones."""
         lam_x = lam_g = None
-        if self._sqp_multipliers is not None and warm.is_solution(self._sqp_multipliers[0]):
-            lam_x, lam_g = self._sqp_multipliers[1], self._sqp_multipliers[2]
+        known = self._reduced_multipliers
+        if known is not None and warm.is_solution(known[0]) and known[1].size == 6:
+            lam_x, lam_g = known[1], known[2]
         result = sqp.solve(sqp.to_scaled(warm.x), params, lam_x, lam_g)
         x = np.zeros(self.variable_count)
         x[:6] = result.y * sqp.scale
@@ -972,11 +994,48 @@ class KneeExtensorOptimiser:
         h_max = math.nan
         if result.success:
             h_max = float(np.asarray(sqp.nodes(result.y)[4]).reshape(-1)[0])
-            self._sqp_multipliers = (x, result.lam_x, result.lam_g)
+            self._reduced_multipliers = (x, result.lam_x, result.lam_g)
         return SolveOutcome(
             x=x,
             lam_x=result.lam_x,
             lam_g=result.lam_g,
+            success=result.success,
+            status=result.status,
+            iterations=result.iterations,
+            h_max_m=h_max,
+            warm=True,
+        )
+
+    def _run_ipm(
+        self, ipm: ReducedInteriorPoint, warm: WarmStart, params: np.ndarray
+    ) -> SolveOutcome:
+        """One interior-point run on the reduced NLP from ``warm`` (with its own multipliers
+        when ``warm`` is its last solution, else ``mu / s``); the outcome's ``x`` is the full
+        decision vector (joints by the closed-form inverse kinematics)."""
+        model = ipm.model
+        multipliers = None
+        known = self._reduced_multipliers
+        if known is not None and warm.is_solution(known[0]) and known[1].size != 6:
+            multipliers = known[1]
+        result = ipm.solve(
+            np.asarray(warm.x[:6], dtype=float) / model.scale,
+            params,
+            multipliers,
+            tolerance=self.config.solver_tolerance,
+        )
+        x = np.zeros(self.variable_count)
+        x[:6] = result.y * model.scale
+        q, qd = model.joints(result.y)
+        x[self._q_slice()] = q.reshape(-1)
+        x[self._qd_slice()] = qd.reshape(-1)
+        h_max = math.nan
+        if result.success:
+            h_max = float(model.nodes(result.y)[4][0])
+            self._reduced_multipliers = (x, result.multipliers, np.zeros(0))
+        return SolveOutcome(
+            x=x,
+            lam_x=result.multipliers,
+            lam_g=np.zeros(0),
             success=result.success,
             status=result.status,
             iterations=result.iterations,

@@ -1,0 +1,420 @@
+"""The reduced knee-extensor NLP in closed form (numpy) and a primal-dual interior-point solver
+for its warm solves (``solver="reduced_ipm"``, issue 13).
+
+**The model.** The reduced NLP of :mod:`._reduced_sqp` (6 scaled variables
+``y = [z0, alpha_1..4, T_st] / scale``, the node rows written through the closed-form inverse
+kinematics of the knee extensor) has a simple structure that this module evaluates with its
+derivatives by hand, in a few vectorised numpy operations instead of CasADi calls (a CasADi
+``Function`` call from Python costs 0.2-0.3 ms here, more than the arithmetic; compiling the
+generated C took 5-33 s per optimiser):
+
+* the Bezier integrals make the nodes' height ``z = z0 + T^2 (P a)``, speed ``zdot = T (V a)``
+  and force ``F_z = B f``, with ``a = a0 + E alpha`` the acceleration coefficients
+  ``F/M - g``, ``f`` the force coefficients ``[M g, alpha, 0]`` and ``P``, ``V``, ``B`` constant
+  matrices (basis times integration matrices): affine in ``alpha`` and ``z0``, polynomial in
+  ``T``;
+* the rows are products of those with functions of ``z`` alone (``sin(q_knee/2) =
+  sqrt(1 - (z/2l)^2)``), so their gradients and the Hessian of the Lagrangian follow by the
+  product and chain rules. ``test_reduced_ipm.py`` checks them against CasADi's automatic
+  differentiation of :class:`~._reduced_sqp.ReducedSqp`'s expressions.
+
+**The solver** (:class:`ReducedInteriorPoint`) follows IPOPT's monotone barrier method on these
+rows: slacks ``s > 0`` for every finite bound, the primal-dual Newton step condensed to the
+6 x 6 system ``(H + J^T (Z/S) J) dy = ...`` (made positive definite by adding ``delta I``, as
+IPOPT's inertia correction), the fraction-to-the-boundary rule (``tau = max(0.99, 1 - mu)``),
+IPOPT's barrier update (``mu <- max(tol/10, min(0.2 mu, mu^1.5))`` once the barrier problem's
+error is below ``10 mu``) and its warm start (``mu_init`` 1e-6, slacks and multipliers pushed to
+1e-9). It is a local method without a line search: warm solves start at a neighbouring optimum,
+where full Newton steps are taken; a run that does not converge within
+:data:`IPM_MAX_ITERATIONS` fails, and the caller falls back to the reference IPOPT.
+Why an interior point and not the SQP: the barrier keeps weakly active rows (the crouch bound
+just after the start, 3e-7 m above its bound at the optimum) off their bounds as IPOPT does, so
+the iteration stays on IPOPT's branch of the node-discretised optima, where the full-step SQP's
+QP jumped to a neighbouring vertex (docs/optimiser.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.linalg import lapack
+
+from qddleg_core import GRAVITY_M_S2, bezier
+
+IPM_MAX_ITERATIONS = 40
+"""A warm interior-point run that has not converged after this many iterations fails."""
+
+IPM_TOLERANCE = 1e-8
+"""Convergence: the (IPOPT-scaled) KKT error at mu = 0, as the reference's ``tol``."""
+
+IPM_WARM_MU = 1e-6
+"""Initial barrier parameter of a warm solve (the reference warm IPOPT's ``mu_init``)."""
+
+IPM_PUSH = 1e-9
+"""Slacks and multipliers of a warm start are pushed to at least this (IPOPT's warm pushes)."""
+
+_HALF_SIN_FLOOR = 1e-12
+"""``1 - (z/2l)^2`` is floored here (a trial point beyond the straight leg stays finite), as in
+:class:`~._reduced_sqp.ReducedSqp`."""
+
+
+@dataclass(frozen=True, eq=False)
+class ReducedEvaluation:
+    """The reduced NLP at one point: objective ``f = -h_max``, rows ``g`` and derivatives."""
+
+    objective: float
+    gradient: np.ndarray
+    rows: np.ndarray
+    jacobian: np.ndarray
+
+
+class ReducedKneeExtensorModel:
+    """The reduced 6-variable knee-extensor NLP evaluated in numpy (module doc).
+
+    The rows and their bounds are those of :class:`~._reduced_sqp.ReducedSqp` (same order):
+    ``z[1:]`` in the height range, ``zdot / (omega l sin(q_knee/2))`` in [-1, 1],
+    ``l sin(q_knee/2) F_z / tau`` <= 1, ``F_z / (M g) >= 0`` at the inner nodes and
+    ``zdot(T_st) >= 0``.
+
+    Args:
+        optimiser: The full :class:`~.knee_extensor.KneeExtensorOptimiser` (config, nodes).
+    """
+
+    def __init__(self, optimiser: Any) -> None:
+        c = optimiser.config
+        n = c.node_count
+        self.node_count = n
+        self.length_m = c.link_length_m
+        self.weight_n = c.weight_n
+        mass = c.body_mass_kg
+        self.scale = np.array([0.1, c.weight_n, c.weight_n, c.weight_n, c.weight_n, 0.1])
+        s = optimiser._s
+        order = 5
+        unit_velocity = bezier.integration_matrix(order, 1.0)  # 7 x 6
+        unit_position = bezier.integration_matrix(order + 1, 1.0)  # 8 x 7
+        position = bezier.bernstein_basis(order + 2, s) @ unit_position @ unit_velocity  # n x 6
+        velocity = bezier.bernstein_basis(order + 1, s) @ unit_velocity  # n x 6
+        force = bezier.bernstein_basis(order, s)  # n x 6
+        acceleration0 = np.full(order + 1, -GRAVITY_M_S2)
+        acceleration0[0] = c.weight_n / mass - GRAVITY_M_S2
+        # In scaled alpha: a = a0 + E (w y_alpha), E = rows 1..4 / M; f = f0 + rows 1..4.
+        self._p_a0 = position @ acceleration0
+        self._p_alpha = position[:, 1:5] * (c.weight_n / mass)
+        self._v_a0 = velocity @ acceleration0
+        self._v_alpha = velocity[:, 1:5] * (c.weight_n / mass)
+        self._f0 = force[:, 0] * c.weight_n
+        self._f_alpha = force[:, 1:5] * c.weight_n
+        from qddleg_core.optimisation._reduced_sqp import ReducedSqp
+
+        z_low, z_high = ReducedSqp.height_range(c)
+        self.height_range_m = (z_low, z_high)
+        self.lbg = np.concatenate(
+            [np.full(n - 1, z_low), -np.ones(n), np.full(n, -np.inf), np.zeros(n - 2), [0.0]]
+        )
+        self.ubg = np.concatenate(
+            [np.full(n - 1, z_high), np.ones(n), np.ones(n), np.full(n - 2, np.inf), [np.inf]]
+        )
+        self.lbx = np.array([z_low, -np.inf, -np.inf, -np.inf, -np.inf, c.stance_time_min_s])
+        self.ubx = np.array([z_high, np.inf, np.inf, np.inf, np.inf, c.stance_time_max_s])
+        self.lbx = self.lbx / self.scale
+        self.ubx = self.ubx / self.scale
+        self.row_count = int(self.lbg.size)
+        # Row groups (slices into the rows).
+        self._g_height = slice(0, n - 1)
+        self._g_speed = slice(n - 1, 2 * n - 1)
+        self._g_torque = slice(2 * n - 1, 3 * n - 1)
+        self._g_force = slice(3 * n - 1, 4 * n - 3)
+        self._g_take_off = 4 * n - 3
+
+    # --- node values ------------------------------------------------------------------
+
+    def nodes(self, y: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``z, zdot, F_z, tau_knee, h_max`` at the nodes of scaled ``y`` (as ReducedSqp)."""
+        z, zd, fz, u, v = self._node_values(y)
+        del u, v
+        half_sin = np.sqrt(np.maximum(1.0 - (z / (2.0 * self.length_m)) ** 2, _HALF_SIN_FLOOR))
+        h_max = z[-1] + zd[-1] ** 2 / (2.0 * GRAVITY_M_S2)
+        return z, zd, fz, -self.length_m * half_sin * fz, np.array([h_max])
+
+    def _node_values(self, y: np.ndarray) -> tuple[np.ndarray, ...]:
+        alpha = y[1:5]
+        stance = 0.1 * y[5]
+        u = self._p_a0 + self._p_alpha @ alpha  # z = z0 + T^2 u
+        v = self._v_a0 + self._v_alpha @ alpha  # zdot = T v
+        z = 0.1 * y[0] + stance**2 * u
+        zd = stance * v
+        fz = self._f0 + self._f_alpha @ alpha
+        return z, zd, fz, u, v
+
+    def joints(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Node joint angles and speeds ``(N x 2, N x 2)`` (closed form, as ReducedSqp)."""
+        z, zd = self._node_values(y)[:2]
+        ratio = np.clip(z / (2.0 * self.length_m), -1.0, 1.0)
+        knee = 2.0 * np.arccos(ratio)
+        knee_speed = -zd / (self.length_m * np.sqrt(1.0 - ratio**2))
+        q = np.column_stack([-math.pi / 2.0 - knee / 2.0, knee])
+        qd = np.column_stack([-knee_speed / 2.0, knee_speed])
+        return q, qd
+
+    # --- derivatives --------------------------------------------------------------------
+
+    def evaluate(
+        self, y: np.ndarray, params: np.ndarray, row_multipliers: np.ndarray | None
+    ) -> tuple[ReducedEvaluation, np.ndarray | None]:
+        """Objective, rows, gradient, Jacobian and (with ``row_multipliers`` ``lam``) the Hessian
+        of ``f + lam^T g`` at scaled ``y`` and limits ``params = [tau_max, omega_max]``."""
+        n, length = self.node_count, self.length_m
+        tau_max, omega_max = float(params[0]), float(params[1])
+        stance = 0.1 * y[5]
+        z, zd, fz, u, v = self._node_values(y)
+        # Gradients of the node values (n x 6) in scaled y.
+        grad_z = np.zeros((n, 6))
+        grad_z[:, 0] = 0.1
+        grad_z[:, 1:5] = stance**2 * self._p_alpha
+        grad_z[:, 5] = 0.2 * stance * u
+        grad_zd = np.zeros((n, 6))
+        grad_zd[:, 1:5] = stance * self._v_alpha
+        grad_zd[:, 5] = 0.1 * v
+        grad_fz = np.zeros((n, 6))
+        grad_fz[:, 1:5] = self._f_alpha
+        # sin(q_knee / 2) = hs(z) and its derivatives in z.
+        ratio = z / (2.0 * length)
+        one_minus = np.maximum(1.0 - ratio**2, _HALF_SIN_FLOOR)
+        hs = np.sqrt(one_minus)
+        hs_1 = -ratio / hs / (2.0 * length)
+        hs_2 = -1.0 / (hs * one_minus) / (4.0 * length**2)
+        # Speed row zd * b(z) / omega with b = 1 / (l hs); torque row fz * e(z) / tau, e = l hs.
+        b = 1.0 / (length * hs)
+        b_1 = -hs_1 / (length * hs**2)
+        b_2 = (2.0 * hs_1**2 / hs**3 - hs_2 / hs**2) / length
+        e, e_1, e_2 = length * hs, length * hs_1, length * hs_2
+
+        rows = np.empty(self.row_count)
+        rows[self._g_height] = z[1:]
+        rows[self._g_speed] = zd * b / omega_max
+        rows[self._g_torque] = fz * e / tau_max
+        rows[self._g_force] = fz[1 : n - 1] / self.weight_n
+        rows[self._g_take_off] = zd[-1]
+        jac = np.empty((self.row_count, 6))
+        jac[self._g_height] = grad_z[1:]
+        jac[self._g_speed] = (b[:, None] * grad_zd + (zd * b_1)[:, None] * grad_z) / omega_max
+        jac[self._g_torque] = (e[:, None] * grad_fz + (fz * e_1)[:, None] * grad_z) / tau_max
+        jac[self._g_force] = grad_fz[1 : n - 1] / self.weight_n
+        jac[self._g_take_off] = grad_zd[-1]
+        h_max = z[-1] + zd[-1] ** 2 / (2.0 * GRAVITY_M_S2)
+        gradient = -(grad_z[-1] + zd[-1] * grad_zd[-1] / GRAVITY_M_S2)
+        evaluation = ReducedEvaluation(-h_max, gradient, rows, jac)
+        if row_multipliers is None:
+            return evaluation, None
+
+        lam = row_multipliers
+        # Weights of the second derivatives of z and zdot (which act only on T x (T, alpha)),
+        # and of the outer products grad_a grad_b^T, summed over the rows and the objective.
+        w_z2 = np.zeros(n)  # sum_i lam_i * d row_i / d z_k  -> coefficient of hess(z_k)
+        w_zd2 = np.zeros(n)  # ... coefficient of hess(zd_k)
+        w_zz = np.zeros(n)  # coefficient of grad_z grad_z^T
+        w_zdz = np.zeros(n)  # coefficient of grad_zd grad_z^T + grad_z grad_zd^T
+        w_fz = np.zeros(n)  # coefficient of grad_fz grad_z^T + sym
+        lam_h = lam[self._g_height]
+        lam_s = lam[self._g_speed] / omega_max
+        lam_t = lam[self._g_torque] / tau_max
+        w_z2[1:] += lam_h
+        w_zd2 += lam_s * b
+        w_z2 += lam_s * zd * b_1 + lam_t * fz * e_1
+        w_zdz += lam_s * b_1
+        w_zz += lam_s * zd * b_2 + lam_t * fz * e_2
+        w_fz += lam_t * e_1
+        w_zd2[-1] += lam[self._g_take_off]
+        # The objective -(z_N + zd_N^2 / 2g).
+        w_z2[-1] -= 1.0
+        w_zd2[-1] -= zd[-1] / GRAVITY_M_S2
+        hess = -np.outer(grad_zd[-1], grad_zd[-1]) / GRAVITY_M_S2
+        hess += grad_z.T @ (w_zz[:, None] * grad_z)
+        cross = grad_zd.T @ (w_zdz[:, None] * grad_z) + grad_fz.T @ (w_fz[:, None] * grad_z)
+        hess += cross + cross.T
+        # Second derivatives of the node values: z_TT = 0.02 u, z_Talpha = 0.2 T P_alpha,
+        # zd_Talpha = 0.1 V_alpha (the others vanish).
+        hess[5, 5] += 0.02 * float(w_z2 @ u)
+        mixed = 0.2 * stance * (w_z2 @ self._p_alpha) + 0.1 * (w_zd2 @ self._v_alpha)
+        hess[5, 1:5] += mixed
+        hess[1:5, 5] += mixed
+        return evaluation, hess
+
+
+@dataclass(frozen=True, eq=False)
+class IpmResult:
+    """One interior-point run: scaled solution, slacks and multipliers, status, iterations."""
+
+    y: np.ndarray
+    slacks: np.ndarray
+    multipliers: np.ndarray
+    success: bool
+    status: str
+    iterations: int
+
+
+class ReducedInteriorPoint:
+    """Primal-dual interior-point method (module doc) on a :class:`ReducedKneeExtensorModel`.
+
+    The one-sided constraints ``c(y) >= 0`` are the finite sides of the rows' and the
+    variables' bounds: ``g - lbg``, ``ubg - g``, ``y - lbx``, ``ubx - y``.
+    """
+
+    def __init__(self, model: ReducedKneeExtensorModel) -> None:
+        self.model = model
+        lower_rows = np.flatnonzero(np.isfinite(model.lbg))
+        upper_rows = np.flatnonzero(np.isfinite(model.ubg))
+        lower_vars = np.flatnonzero(np.isfinite(model.lbx))
+        upper_vars = np.flatnonzero(np.isfinite(model.ubx))
+        self._lower_rows, self._upper_rows = lower_rows, upper_rows
+        self._lower_vars, self._upper_vars = lower_vars, upper_vars
+        self.constraint_count = (
+            lower_rows.size + upper_rows.size + lower_vars.size + upper_vars.size
+        )
+        self._row_split = lower_rows.size + upper_rows.size
+        # c = sign * [g; y][index] - offset, and its Jacobian sign * [J; I][index].
+        rows = model.row_count
+        self._index = np.concatenate(
+            [lower_rows, upper_rows, rows + lower_vars, rows + upper_vars]
+        )
+        self._sign = np.concatenate(
+            [
+                np.ones(lower_rows.size),
+                -np.ones(upper_rows.size),
+                np.ones(lower_vars.size),
+                -np.ones(upper_vars.size),
+            ]
+        )
+        self._offset = np.concatenate(
+            [
+                model.lbg[lower_rows],
+                -model.ubg[upper_rows],
+                model.lbx[lower_vars],
+                -model.ubx[upper_vars],
+            ]
+        )
+        self._stacked_jacobian = np.zeros((rows + 6, 6))
+        self._stacked_jacobian[rows:] = np.eye(6)
+        self._stacked_values = np.zeros(rows + 6)
+        # lam = A z: -z on a row's lower side, +z on its upper side (variables: none).
+        self._multiplier_map = np.zeros((rows, self.constraint_count))
+        self._multiplier_map[lower_rows, np.arange(lower_rows.size)] = -1.0
+        self._multiplier_map[upper_rows, lower_rows.size + np.arange(upper_rows.size)] = 1.0
+
+    def constraints(self, evaluation: ReducedEvaluation, y: np.ndarray) -> np.ndarray:
+        """``c(y)`` of an evaluation at ``y``."""
+        values = self._stacked_values
+        values[: self.model.row_count] = evaluation.rows
+        values[self.model.row_count :] = y
+        return self._sign * values[self._index] - self._offset
+
+    def _jacobian(self, evaluation: ReducedEvaluation) -> np.ndarray:
+        stacked = self._stacked_jacobian
+        stacked[: self.model.row_count] = evaluation.jacobian
+        return self._sign[:, None] * stacked[self._index]
+
+    def _row_multipliers(self, z: np.ndarray) -> np.ndarray:
+        """The rows' multipliers ``lam`` of ``f + lam^T g`` for constraint multipliers ``z``
+        of ``f - z^T c``: ``-z`` on a lower side, ``+z`` on an upper side."""
+        return self._multiplier_map @ z
+
+    def solve(
+        self,
+        y0: np.ndarray,
+        params: np.ndarray,
+        multipliers0: np.ndarray | None = None,
+        mu_init: float = IPM_WARM_MU,
+        tolerance: float = IPM_TOLERANCE,
+        max_iterations: int = IPM_MAX_ITERATIONS,
+    ) -> IpmResult:
+        """Warm interior-point run from scaled ``y0`` (multipliers ``z`` of ``c(y) >= 0`` if
+        known; else ``mu / s``)."""
+        m = self.model
+        y = np.clip(np.array(y0, dtype=float), m.lbx, m.ubx)
+        evaluation, _ = m.evaluate(y, params, None)
+        s = np.maximum(self.constraints(evaluation, y), IPM_PUSH)
+        mu = mu_init
+        if multipliers0 is None or multipliers0.shape != s.shape:
+            z = np.clip(mu / s, IPM_PUSH, 1e3)
+        else:
+            z = np.maximum(np.array(multipliers0, dtype=float), IPM_PUSH)
+        status, delta = "Maximum_Iterations_Exceeded", 0.0
+        for iteration in range(max_iterations + 1):
+            evaluation, hess = m.evaluate(y, params, self._row_multipliers(z))
+            assert hess is not None
+            c = self.constraints(evaluation, y)
+            jac = self._jacobian(evaluation)
+            if not (np.all(np.isfinite(c)) and np.all(np.isfinite(hess))):
+                return IpmResult(y, s, z, False, "Non_Finite_Evaluation", iteration)
+            dual = evaluation.gradient - jac.T @ z
+            primal = c - s
+            # IPOPT's scaled optimality error (s_d, s_c with s_max = 100).
+            scale_d = max(100.0, float(np.sum(z)) / z.size) / 100.0
+            error_0 = max(
+                float(np.max(np.abs(dual))) / scale_d,
+                float(np.max(np.abs(primal))),
+                float(np.max(np.abs(s * z))) / scale_d,
+            )
+            if error_0 <= tolerance:
+                return IpmResult(y, s, z, True, "Solve_Succeeded", iteration)
+            if iteration == max_iterations:
+                break
+            while True:  # the barrier update (possibly several in one iteration, as IPOPT)
+                error_mu = max(
+                    float(np.max(np.abs(dual))) / scale_d,
+                    float(np.max(np.abs(primal))),
+                    float(np.max(np.abs(s * z - mu))) / scale_d,
+                )
+                if error_mu > 10.0 * mu or mu <= tolerance / 10.0:
+                    break
+                mu = max(tolerance / 10.0, min(0.2 * mu, mu**1.5))
+            sigma = z / s
+            rhs = -dual - jac.T @ (z - mu / s + sigma * primal)
+            matrix = hess + jac.T @ (sigma[:, None] * jac)
+            dy, delta = _solve_positive_definite(matrix, rhs, delta)
+            if dy is None:
+                return IpmResult(y, s, z, False, "Inertia_Correction_Failed", iteration)
+            ds = jac @ dy + primal
+            dz = -(z - mu / s) - sigma * ds
+            tau = max(0.99, 1.0 - mu)
+            alpha_primal = _fraction_to_boundary(s, ds, tau)
+            alpha_dual = _fraction_to_boundary(z, dz, tau)
+            y = y + alpha_primal * dy
+            s = s + alpha_primal * ds
+            z = z + alpha_dual * dz
+            # IPOPT's safeguard: keep z within a factor 1e10 of mu / s.
+            z = np.clip(z, mu / (1e10 * s), 1e10 * mu / s)
+        return IpmResult(y, s, z, False, status, max_iterations)
+
+
+def _fraction_to_boundary(value: np.ndarray, step: np.ndarray, tau: float) -> float:
+    """The largest ``alpha`` in (0, 1] with ``value + alpha step >= (1 - tau) value``."""
+    shrinking = step < 0.0
+    if not np.any(shrinking):
+        return 1.0
+    return float(min(1.0, np.min(-tau * value[shrinking] / step[shrinking])))
+
+
+def _solve_positive_definite(
+    matrix: np.ndarray, rhs: np.ndarray, last_delta: float
+) -> tuple[np.ndarray | None, float]:
+    """Solve ``(matrix + delta I) x = rhs`` with IPOPT's inertia correction: ``delta`` 0 if the
+    matrix is positive definite, else from ``last_delta / 3`` (or 1e-4) growing 8-fold (100-fold
+    the first time) until it is. Returns the solution (None if no delta up to 1e20 works) and
+    the delta used."""
+    identity = np.eye(matrix.shape[0])
+    delta = 0.0
+    for _ in range(60):
+        _, solution, info = lapack.dposv(matrix + delta * identity, rhs)
+        if info == 0:
+            return solution, delta
+        if delta == 0.0:
+            delta = 1e-4 if last_delta == 0.0 else max(1e-20, last_delta / 3.0)
+        else:
+            delta *= 100.0 if last_delta == 0.0 else 8.0
+        if delta > 1e20:
+            break
+    return None, delta
