@@ -7,6 +7,8 @@ optimiser:
     model: knee_extensor        # knee_extensor (the box below) | detailed_leg (leg_description's
                                 # link masses, rotor inertia and motor line)
     leg_description: ""         # detailed_leg: '' = config/leg.yaml (the bridge's and controller's)
+    solver: ipopt               # ipopt (reference) | fast | sqp | reduced_ipm (warm solves on the
+                                # reduced NLP, ~5x faster; docs/optimiser.md "Solver choice")
     target_apex_m: 0.0          # 0 = maximise the apex; > 0 = jump to this apex (m) with the
                                 # least Joule heat (docs/optimiser.md "Jump to a height")
     body_mass_kg: 0.66          # lumped mass M on the rail (thesis 2.1.3)

@@ -61,6 +61,7 @@ from qddleg_core.optimisation.detailed_leg import (
 )
 from qddleg_core.optimisation.knee_extensor import (
     SERVICE_PARAMETERS,
+    SOLVERS,
     KneeExtensorConfig,
     KneeExtensorOptimiser,
 )
@@ -97,6 +98,16 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
         "",
         "detailed_leg: the leg description YAML (a path, or a name in config/; '' = "
         "config/leg.yaml), the one the bridge and the controller use",
+    ),
+    ParameterSpec(
+        "solver",
+        "ipopt",
+        "warm-solve method: ipopt (the reference IPOPT, default); fast (IPOPT, adaptive "
+        "barrier); sqp (experimental SQP on the reduced 6-variable NLP); reduced_ipm (interior "
+        "point on the reduced NLP, about 5x faster warm, the reference's optimum). Cold and "
+        "target solves are the reference IPOPT's in all. detailed_leg: ipopt is its reference, "
+        "any other choice its fast warm IPOPT (with multipliers)",
+        choices=SOLVERS,
     ),
     ParameterSpec(
         "target_apex_m",
@@ -214,18 +225,23 @@ def _validate_all(values: dict[str, Any]) -> str | None:
 def _model_key(config: KneeExtensorConfig, values: dict[str, Any]) -> tuple[Any, ...]:
     """The model with the limits normalised: equal keys need no rebuild."""
     normalised = config.replace(tau_max=_DEFAULTS.tau_max_nm, omega_max=_DEFAULTS.omega_max_rad_s)
+    solver = str(values["solver"])
     if values["model"] == "detailed_leg":
-        return ("detailed_leg", str(values["leg_description"]), normalised)
-    return ("knee_extensor", normalised)
+        return ("detailed_leg", str(values["leg_description"]), normalised, solver)
+    return ("knee_extensor", normalised, solver)
 
 
 def build_optimiser(
     config: KneeExtensorConfig, values: dict[str, Any]
 ) -> KneeExtensorOptimiser | DetailedLegOptimiser:
-    """The optimiser of the ``model`` parameter, built once (warm-started afterwards)."""
+    """The optimiser of the ``model`` and ``solver`` parameters, built once (warm-started
+    afterwards). The detailed leg has the reference and one fast warm solve (any ``solver``
+    but ``ipopt`` picks it)."""
+    solver = str(values["solver"])
     if values["model"] == "detailed_leg":
-        return DetailedLegOptimiser(leg_from_parameters(values), config)
-    return KneeExtensorOptimiser(config)
+        detailed_solver = "ipopt" if solver == "ipopt" else "fast"
+        return DetailedLegOptimiser(leg_from_parameters(values), config, solver=detailed_solver)
+    return KneeExtensorOptimiser(config, solver=solver)
 
 
 def _joint_limits(limits: ActuatorLimits, gear_ratio: float | None) -> JointLimits:
@@ -293,7 +309,8 @@ class OptimiserNode(Node):
             else f"the motor line of leg {values['leg_description'] or 'leg.yaml'}"
         )
         self.get_logger().info(
-            f"optimiser ready: model {self._model_name}, N={config.node_count}, {limits} "
+            f"optimiser ready: model {self._model_name}, solver {values['solver']}, "
+            f"N={config.node_count}, {limits} "
             f"(NLP built in {self._optimiser.build_time_s * 1e3:.0f} ms)"
         )
 

@@ -328,10 +328,13 @@ class ReducedInteriorPoint:
         multipliers0: np.ndarray | None = None,
         mu_init: float = IPM_WARM_MU,
         tolerance: float = IPM_TOLERANCE,
-        max_iterations: int = IPM_MAX_ITERATIONS,
+        max_iterations: int | None = None,
     ) -> IpmResult:
         """Warm interior-point run from scaled ``y0`` (multipliers ``z`` of ``c(y) >= 0`` if
-        known; else ``mu / s``)."""
+        known; else ``mu / s``); at most ``max_iterations`` (default
+        :data:`IPM_MAX_ITERATIONS`)."""
+        if max_iterations is None:
+            max_iterations = IPM_MAX_ITERATIONS
         m = self.model
         y = np.clip(np.array(y0, dtype=float), m.lbx, m.ubx)
         evaluation, _ = m.evaluate(y, params, None)

@@ -48,6 +48,19 @@ def start_name(index: float | None) -> str:
     return "unknown"
 
 
+WARM_IPOPT_OPTIONS: dict[str, float | str] = {
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.warm_start_bound_push": 1e-9,
+    "ipopt.warm_start_bound_frac": 1e-9,
+    "ipopt.warm_start_slack_bound_frac": 1e-9,
+    "ipopt.warm_start_slack_bound_push": 1e-9,
+    "ipopt.warm_start_mult_bound_push": 1e-9,
+    "ipopt.mu_init": 1e-6,
+}
+"""IPOPT options of a warm solve from a previous optimum with its multipliers (the knee
+extensor's warm instance, and the detailed leg's ``solver="fast"``): start at the point, tiny
+bound pushes, a small initial barrier parameter."""
+
 MONOTONE_TOLERANCE_M = 1e-7
 """Slack (m) of the check that a warm result is not below its start when the limits only grew."""
 

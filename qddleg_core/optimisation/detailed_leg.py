@@ -53,7 +53,9 @@ from qddleg_core.errors import ConfigError
 from qddleg_core.kinematics import inverse_kinematics
 from qddleg_core.leg import LegDescription
 from qddleg_core.optimisation._plan import plan_from_solution
+from qddleg_core.optimisation._target_apex import solve_target_apex
 from qddleg_core.optimisation._warm_start import (
+    WARM_IPOPT_OPTIONS,
     WARM_START_MAX_ITERATIONS,
     SolveOutcome,
     WarmStart,
@@ -61,15 +63,20 @@ from qddleg_core.optimisation._warm_start import (
     limits_near,
 )
 from qddleg_core.optimisation.knee_extensor import (
-    APEX_TOLERANCE_M,
     FORCE_ORDER,
     KneeExtensorConfig,
-    target_infeasible_reason,
     trapezoid_weights,
     validate_target_apex,
 )
 from qddleg_core.plan import JumpPlan
 from qddleg_core.validation import require_positive
+
+DETAILED_LEG_SOLVERS: tuple[str, ...] = ("ipopt", "fast")
+"""``ipopt`` (the default and the reference): a warm solve starts from the previous optimum,
+primal only, under the cold barrier settings (32 iterations median along a row of the thesis
+grid); ``fast``: a second IPOPT instance warm-starts from the previous optimum with its
+multipliers under :data:`~._warm_start.WARM_IPOPT_OPTIONS` (8 iterations, the same optimum to
+1e-8 m; docs/optimiser.md). Cold and target-apex solves are the same in both."""
 
 _HUGE = 1.0e9
 """Stand-in for an inactive limit (a voltage line in box mode): keeps the constraint scaled."""
@@ -232,9 +239,19 @@ class DetailedLegOptimiser:
         config: Node count, joint-angle box, crouch depth, stance-time range and IPOPT settings
             (the knee-extensor's config; its mass, link length and limits are not used: those
             come from ``leg``). Joint-angle bounds are intersected with the leg's joint limits.
+        solver: ``ipopt`` (default, the reference) or ``fast`` (warm solves with multipliers),
+            see :data:`DETAILED_LEG_SOLVERS`.
     """
 
-    def __init__(self, leg: LegDescription, config: KneeExtensorConfig | None = None) -> None:
+    def __init__(
+        self,
+        leg: LegDescription,
+        config: KneeExtensorConfig | None = None,
+        solver: str = "ipopt",
+    ) -> None:
+        if solver not in DETAILED_LEG_SOLVERS:
+            raise ConfigError("solver", f"must be one of {DETAILED_LEG_SOLVERS}, got {solver!r}")
+        self.solver = solver
         self.leg = leg
         self.config = config if config is not None else KneeExtensorConfig()
         self.dynamics = LegDynamics(leg)
@@ -398,6 +415,10 @@ class DetailedLegOptimiser:
             "ipopt.nlp_scaling_method": "gradient-based",
         }
         self._solver = ca.nlpsol("detailed_leg", "ipopt", problem, common)
+        self._solver_warm: Any = None
+        if self.solver == "fast":
+            warm_options = {**common, **WARM_IPOPT_OPTIONS}
+            self._solver_warm = ca.nlpsol("detailed_leg_warm", "ipopt", problem, warm_options)
         self._outputs = ca.Function(
             "outputs",
             [x, p],
@@ -554,13 +575,19 @@ class DetailedLegOptimiser:
             outcome = self._run(self.initial_guess(), params, warm=False)
             iterations = outcome.iterations
         else:
-            outcome = self._run(warm.x, params, warm=True)
+            fast = self._solver_warm is not None
+            outcome = self._run(
+                warm.x, params, warm=True, multipliers=warm.multipliers() if fast else None
+            )
             iterations = outcome.iterations
-            # This warm start is primal only, under the cold barrier settings: its iteration
-            # count says nothing about the distance travelled, so only failure and the
-            # monotonicity check trigger the cold comparison.
+            # The reference's warm start is primal only, under the cold barrier settings: its
+            # iteration count says nothing about the distance travelled, so only failure and the
+            # monotonicity check trigger the cold comparison; the fast warm solve is checked
+            # after more than WARM_START_MAX_ITERATIONS too (it wandered far).
             if outcome.needs_cold_check(
-                warm, _box_limits_grew(warm.limits, limits), max_iterations=None
+                warm,
+                _box_limits_grew(warm.limits, limits),
+                max_iterations=WARM_START_MAX_ITERATIONS if fast else None,
             ):
                 cold = self._run(self.initial_guess(), params, warm=False)
                 iterations += cold.iterations
@@ -569,7 +596,14 @@ class DetailedLegOptimiser:
                     outcome = cold
         elapsed = time.perf_counter() - start
         if outcome.success:  # a failure keeps the previous success, and is never a start
-            self._previous = WarmStart(outcome.x, None, None, limits, outcome.h_max_m)
+            keep = self._solver_warm is not None and outcome.lam_x.size == outcome.x.size
+            self._previous = WarmStart(
+                outcome.x,
+                outcome.lam_x if keep else None,
+                outcome.lam_g if keep else None,
+                limits,
+                outcome.h_max_m,
+            )
         return self._plan(
             outcome.x,
             params,
@@ -594,80 +628,41 @@ class DetailedLegOptimiser:
         tau_max_nm: float | None,
         omega_max_rad_s: float | None,
     ) -> JumpPlan:
-        """Jump to ``target`` with the least Joule heat: the policy of
-        :meth:`KneeExtensorOptimiser._solve_target` (maximum first, reused at equal limits;
-        infeasible targets fail naming the highest feasible apex; start from the previous
-        target solution at these limits or the maximum's, checked by a cold solve if it failed
-        or took more than ``WARM_START_MAX_ITERATIONS``)."""
+        """Jump to ``target`` with the least Joule heat: the shared policy
+        :func:`~._target_apex.solve_target_apex`, as :meth:`KneeExtensorOptimiser._solve_target`
+        (the target runs start primal only, under the cold barrier settings)."""
         ratio, hip, knee = self.limits_for(gear_ratio, tau_max_nm, omega_max_rad_s)
         params = np.array([ratio, *hip.parameters(), *knee.parameters()])
         limits = tuple(float(v) for v in params)
-        start = time.perf_counter()
-        iterations = 0
-        previous = self._previous
-        if warm_start is not None or previous is None or previous.limits != limits:
-            maximum = self.solve(gear_ratio, warm_start, tau_max_nm, omega_max_rad_s)
-            iterations += maximum.iterations
-            if not maximum.success:
-                return dataclasses.replace(
-                    maximum,
-                    status=f"maximum-height solve failed: {maximum.status}",
-                    solve_time_s=time.perf_counter() - start,
-                    extras={**maximum.extras, "target_apex_m": target},
-                )
-            previous = self._previous
-        assert previous is not None
-        highest = previous.h_max_m
-        extras = {
-            "target_apex_m": target,
-            "highest_feasible_apex_m": highest,
-            "warm_started": 0.0,
-            "cold_checked": 0.0,
-        }
-        reason = target_infeasible_reason(target, self.max_height_m, highest)
-        if reason is not None or target >= highest - APEX_TOLERANCE_M:
+
+        def make_plan(
+            x: np.ndarray,
+            success: bool,
+            status: str,
+            iterations: int,
+            elapsed_s: float,
+            extras: dict[str, float],
+        ) -> JumpPlan:
             return self._plan(
-                previous.x,
-                params,
-                ratio,
-                hip,
-                knee,
-                reason is None,
-                reason or "Solve_Succeeded",
-                iterations,
-                time.perf_counter() - start,
-                {**extras, "target_infeasible": float(reason is not None)},
+                x, params, ratio, hip, knee, success, status, iterations, elapsed_s, extras
             )
-        near = self._previous_target
-        if near is None or near.limits != limits:
-            near = previous
-        outcome = self._run(near.x, params, warm=True, target_apex_m=target)
-        iterations += outcome.iterations
-        if not outcome.success or outcome.iterations > WARM_START_MAX_ITERATIONS:
-            cold = self._run(self.initial_guess(), params, warm=False, target_apex_m=target)
-            iterations += cold.iterations
-            extras["cold_checked"] = 1.0
-            if cold.success and (
-                not outcome.success
-                or self._joule_heat_of(cold.x, params)
-                <= self._joule_heat_of(outcome.x, params) + 1e-12
-            ):
-                outcome = cold
-        extras["warm_started"] = float(outcome.success and outcome.warm)
-        if outcome.success:
-            self._previous_target = WarmStart(outcome.x, None, None, limits, target)
-        return self._plan(
-            outcome.x,
-            params,
-            ratio,
-            hip,
-            knee,
-            outcome.success,
-            outcome.status,
-            iterations,
-            time.perf_counter() - start,
-            {**extras, "target_infeasible": 0.0},
+
+        plan, kept = solve_target_apex(
+            target,
+            limits,
+            fresh_maximum=warm_start is not None,
+            solve_maximum=lambda: self.solve(gear_ratio, warm_start, tau_max_nm, omega_max_rad_s),
+            current_maximum=lambda: self._previous,
+            previous_target=self._previous_target,
+            lowest_apex_m=self.max_height_m,
+            run_target=lambda x0, warm: self._run(x0, params, warm=warm, target_apex_m=target),
+            cold_guess=self.initial_guess,
+            joule_heat=lambda x: self._joule_heat_of(x, params),
+            make_plan=make_plan,
         )
+        if kept is not None:
+            self._previous_target = kept
+        return plan
 
     def _joule_heat_of(self, x: np.ndarray, params: np.ndarray) -> float:
         """The Joule-heat proxy sum_j int tau_j^2 dt of a decision vector (N^2 m^2 s)."""
@@ -703,23 +698,31 @@ class DetailedLegOptimiser:
         return WarmStart(x0, None, None, recorded, float(warm_start.h_max_m))
 
     def _run(
-        self, x0: np.ndarray, params: np.ndarray, warm: bool, target_apex_m: float = 0.0
+        self,
+        x0: np.ndarray,
+        params: np.ndarray,
+        warm: bool,
+        target_apex_m: float = 0.0,
+        multipliers: dict[str, np.ndarray] | None = None,
     ) -> SolveOutcome:
         """One IPOPT run from ``x0`` (clipped into the bounds); a target > 0 fixes the apex (the
-        last constraint row) and minimises the Joule-heat proxy instead of maximising."""
+        last constraint row) and minimises the Joule-heat proxy instead of maximising. With
+        ``multipliers`` (not None, even empty) the warm instance of ``solver="fast"`` runs."""
         lbg, ubg = self._lbg, self._ubg
         if target_apex_m > 0.0:
             lbg, ubg = lbg.copy(), ubg.copy()
             lbg[-1] = ubg[-1] = target_apex_m
-        result = self._solver(
+        solver = self._solver if multipliers is None else self._solver_warm
+        result = solver(
             x0=np.clip(x0, self._lbx, self._ubx),
             p=np.append(params, 1.0 if target_apex_m > 0.0 else 0.0),  # [..., heat_weight]
             lbx=self._lbx,
             ubx=self._ubx,
             lbg=lbg,
             ubg=ubg,
+            **(multipliers or {}),
         )
-        stats = self._solver.stats()
+        stats = solver.stats()
         x_opt = np.asarray(result["x"]).reshape(-1)
         success = bool(stats.get("success", False))
         h_max = (

@@ -51,10 +51,11 @@ from qddleg_core.kinematics import foot_jacobian, knee_extensor_pose
 from qddleg_core.optimisation._plan import plan_from_solution
 from qddleg_core.optimisation._reduced_ipm import ReducedInteriorPoint, ReducedKneeExtensorModel
 from qddleg_core.optimisation._reduced_sqp import ReducedSqp
+from qddleg_core.optimisation._target_apex import solve_target_apex
 from qddleg_core.optimisation._warm_start import (
     MONOTONE_TOLERANCE_M,
+    WARM_IPOPT_OPTIONS,
     WARM_START_LIMIT_RATIO,
-    WARM_START_MAX_ITERATIONS,
     SolveOutcome,
     WarmStart,
     limits_grew,
@@ -255,14 +256,11 @@ class KneeExtensorConfig:
         return cls.from_mapping(data or {})
 
 
-SERVICE_PARAMETERS: tuple[str, ...] = ("model", "leg_description", "target_apex_m")
+SERVICE_PARAMETERS: tuple[str, ...] = ("model", "leg_description", "target_apex_m", "solver")
 """Parameters of the optimiser node in ``config/optimiser.yaml`` that choose the model (and
-its leg) or the solve's goal (``target_apex_m``, an argument of ``solve``) rather than configure
-the NLP; :meth:`KneeExtensorConfig.load` skips them."""
-
-APEX_TOLERANCE_M = 1e-6
-"""A target apex within this of the highest feasible apex is that maximum (m): its plan is the
-maximum-height plan, no target solve (the equality would sit on the edge of the feasible set)."""
+its leg), the solve's goal (``target_apex_m``, an argument of ``solve``) or the solver (an
+argument of the optimiser) rather than configure the NLP; :meth:`KneeExtensorConfig.load`
+skips them."""
 
 
 def validate_target_apex(target_apex_m: Any) -> float:
@@ -288,29 +286,6 @@ def trapezoid_weights(unit_time: np.ndarray) -> np.ndarray:
     weights[:-1] += steps / 2.0
     weights[1:] += steps / 2.0
     return weights
-
-
-def target_infeasible_reason(
-    target_apex_m: float, lowest_apex_m: float, highest_apex_m: float
-) -> str | None:
-    """Why a target apex cannot be planned at these limits, or None if it is in range.
-
-    The range is ``(lowest, highest]``: ``highest`` is the maximum-height plan's apex, ``lowest``
-    the hip height with the leg at its extension limit (a lower apex does not lift the foot off
-    the ground: no jump; see docs/optimiser.md).
-    """
-    if target_apex_m > highest_apex_m + APEX_TOLERANCE_M:
-        return (
-            f"target apex {target_apex_m:.6f} m is above the highest feasible apex "
-            f"{highest_apex_m:.6f} m at these limits"
-        )
-    if target_apex_m <= lowest_apex_m:
-        return (
-            f"target apex {target_apex_m:.6f} m is not above the extended leg's hip height "
-            f"{lowest_apex_m:.6f} m (the foot would not leave the ground); feasible apexes are "
-            f"above that, up to the highest feasible apex {highest_apex_m:.6f} m"
-        )
-    return None
 
 
 def validate_config(config: KneeExtensorConfig) -> None:
@@ -423,6 +398,12 @@ class KneeExtensorOptimiser:
         _single_threaded_blas()
         if solver not in SOLVERS:
             raise ConfigError("solver", f"must be one of {SOLVERS}, got {solver!r}")
+        if dense_torque_bound and solver in ("sqp", "reduced_ipm"):
+            raise ConfigError(
+                "solver",
+                f"{solver!r} solves the reduced NLP, which has no dense torque bound; use "
+                "'ipopt' or 'fast' with dense_torque_bound",
+            )
         self.solver = solver
         self.dense_torque_bound = bool(dense_torque_bound)
         self.config = config if config is not None else KneeExtensorConfig()
@@ -575,7 +556,12 @@ class KneeExtensorOptimiser:
             "ipopt.nlp_scaling_method": "gradient-based",
         }
         self._problem, self._common_options = problem, common
-        self._solver_cold, self._solver_warm = self._make_solvers(self.solver)
+        self._solver_cold = self._make_solver(self.solver, warm=False)
+        # reduced_ipm needs the warm IPOPT only as its fallback: built on first use (half of
+        # the build time, which the sweep's parent process pays before it forks).
+        self._solver_warm_instance: Any = (
+            None if self.solver == "reduced_ipm" else self._make_solver(self.solver, warm=True)
+        )
         self._sqp: ReducedSqp | None = ReducedSqp(self) if self.solver == "sqp" else None
         self._ipm: ReducedInteriorPoint | None = (
             ReducedInteriorPoint(ReducedKneeExtensorModel(self))
@@ -589,27 +575,22 @@ class KneeExtensorOptimiser:
         self._h_max = ca.Function("h_max", [x], [h_max])
         self._joule_heat = ca.Function("joule_heat", [x], [joule_heat])
 
-    def _make_solvers(self, solver: str) -> tuple[Any, Any]:
-        """The cold and warm IPOPT instances of ``solver`` on the built NLP."""
-        cold = dict(self._common_options)
-        warm = dict(cold)
-        warm.update(
-            {
-                "ipopt.warm_start_init_point": "yes",
-                "ipopt.warm_start_bound_push": 1e-9,
-                "ipopt.warm_start_bound_frac": 1e-9,
-                "ipopt.warm_start_slack_bound_frac": 1e-9,
-                "ipopt.warm_start_slack_bound_push": 1e-9,
-                "ipopt.warm_start_mult_bound_push": 1e-9,
-                "ipopt.mu_init": 1e-6,
-            }
-        )
+    @property
+    def _solver_warm(self) -> Any:
+        """The warm IPOPT instance (built on first use for ``reduced_ipm``)."""
+        if self._solver_warm_instance is None:
+            self._solver_warm_instance = self._make_solver(self.solver, warm=True)
+        return self._solver_warm_instance
+
+    def _make_solver(self, solver: str, warm: bool) -> Any:
+        """The cold or warm IPOPT instance of ``solver`` on the built NLP."""
+        options = dict(self._common_options)
+        if not warm:
+            return ca.nlpsol(f"knee_extensor_{solver}_cold", "ipopt", self._problem, options)
+        options.update(WARM_IPOPT_OPTIONS)
         if solver == "fast":
-            warm.update(FAST_WARM_OPTIONS)
-        return (
-            ca.nlpsol(f"knee_extensor_{solver}_cold", "ipopt", self._problem, cold),
-            ca.nlpsol(f"knee_extensor_{solver}_warm", "ipopt", self._problem, warm),
-        )
+            options.update(FAST_WARM_OPTIONS)
+        return ca.nlpsol(f"knee_extensor_{solver}_warm", "ipopt", self._problem, options)
 
     # --- initial guesses -------------------------------------------------------------------
 
@@ -813,86 +794,47 @@ class KneeExtensorOptimiser:
     def _solve_target(
         self, tau: float, omega: float, target: float, warm_start: JumpPlan | None
     ) -> JumpPlan:
-        """Jump to ``target`` (m) with the least Joule heat at limits ``tau``, ``omega``.
-
-        The maximum-height solution at exactly these limits is reused if it is the previous
-        solve, else solved (``warm_start`` then starts it, as in :meth:`solve`). A target above
-        its apex (by more than ``APEX_TOLERANCE_M``) or not above the extended leg's hip height
-        gives ``success=False`` with the reason naming the highest feasible apex
-        (``extras["highest_feasible_apex_m"]``, ``extras["target_infeasible"]`` 1). A target
-        within ``APEX_TOLERANCE_M`` of the maximum returns the maximum's plan. Otherwise the
-        target NLP (apex == target, objective the Joule-heat proxy) starts, primal only under
-        the cold barrier settings, from the previous target solution at these limits if there
-        is one, else from the maximum's solution. If that run fails or takes more than
-        ``WARM_START_MAX_ITERATIONS`` (it wandered far), the cold guess is solved too
-        (``cold_checked`` 1) and the success with the lower Joule heat returned (measured at
-        9.7 N m / 37 rad/s: from the maximum 17-23 iterations for most targets, 133-143 or a
-        failure for some; cold 23-41, to the same optimum; docs/optimiser.md).
-        """
-        start = time.perf_counter()
-        iterations = 0
-        previous = self._previous
-        if warm_start is not None or previous is None or previous.limits != (tau, omega):
-            maximum = self.solve(tau, omega, warm_start)
-            iterations += maximum.iterations
-            if not maximum.success:
-                return dataclasses.replace(
-                    maximum,
-                    status=f"maximum-height solve failed: {maximum.status}",
-                    solve_time_s=time.perf_counter() - start,
-                    extras={**maximum.extras, "target_apex_m": target},
-                )
-            previous = self._previous
-        assert previous is not None
-        highest = previous.h_max_m
-        extras = {
-            "target_apex_m": target,
-            "highest_feasible_apex_m": highest,
-            "warm_started": 0.0,
-            "cold_checked": 0.0,
-        }
+        """Jump to ``target`` (m) with the least Joule heat at limits ``tau``, ``omega``: the
+        shared policy :func:`~._target_apex.solve_target_apex` (maximum first, reused at equal
+        limits; infeasible targets fail naming the highest feasible apex). The target runs
+        start, primal only under the cold barrier settings, from the previous target solution
+        at these limits or the maximum's; the reference IPOPT runs them whatever ``solver``
+        (measured at 9.7 N m / 37 rad/s: from the maximum 17-23 iterations for most targets,
+        133-143 or a failure for some; cold 23-41, to the same optimum; docs/optimiser.md)."""
         params = np.array([tau, omega])
-        reason = target_infeasible_reason(target, self.config.max_height_m, highest)
-        if reason is not None or target >= highest - APEX_TOLERANCE_M:
+
+        def run_target(x0: np.ndarray, warm: bool) -> SolveOutcome:
+            outcome = self._run(self._solver_cold, x0, params, {}, target)
+            return dataclasses.replace(outcome, warm=warm)
+
+        def make_plan(
+            x: np.ndarray,
+            success: bool,
+            status: str,
+            iterations: int,
+            elapsed_s: float,
+            extras: dict[str, float],
+        ) -> JumpPlan:
             return self._plan_from_solution(
-                previous.x,
-                tau,
-                omega,
-                reason is None,
-                reason or "Solve_Succeeded",
-                iterations,
-                time.perf_counter() - start,
-                {**extras, "target_infeasible": float(reason is not None)},
+                x, tau, omega, success, status, iterations, elapsed_s, extras
             )
-        near = self._previous_target
-        if near is None or near.limits != (tau, omega):
-            near = previous
-        outcome = dataclasses.replace(
-            self._run(self._solver_cold, near.x, params, {}, target), warm=True
+
+        plan, kept = solve_target_apex(
+            target,
+            (tau, omega),
+            fresh_maximum=warm_start is not None,
+            solve_maximum=lambda: self.solve(tau, omega, warm_start),
+            current_maximum=lambda: self._previous,
+            previous_target=self._previous_target,
+            lowest_apex_m=self.config.max_height_m,
+            run_target=run_target,
+            cold_guess=self.initial_guess,
+            joule_heat=self._joule_heat_of,
+            make_plan=make_plan,
         )
-        iterations += outcome.iterations
-        if not outcome.success or outcome.iterations > WARM_START_MAX_ITERATIONS:
-            cold = self._run(self._solver_cold, self.initial_guess(), params, {}, target)
-            iterations += cold.iterations
-            extras["cold_checked"] = 1.0
-            if cold.success and (
-                not outcome.success
-                or self._joule_heat_of(cold.x) <= self._joule_heat_of(outcome.x) + 1e-12
-            ):
-                outcome = dataclasses.replace(cold, warm=False)
-        extras["warm_started"] = float(outcome.success and outcome.warm)
-        if outcome.success:
-            self._previous_target = WarmStart(outcome.x, None, None, (tau, omega), target)
-        return self._plan_from_solution(
-            outcome.x,
-            tau,
-            omega,
-            outcome.success,
-            outcome.status,
-            iterations,
-            time.perf_counter() - start,
-            {**extras, "target_infeasible": 0.0},
-        )
+        if kept is not None:
+            self._previous_target = kept
+        return plan
 
     def _joule_heat_of(self, x: np.ndarray) -> float:
         """The Joule-heat proxy sum_j int tau_j^2 dt of a decision vector (N^2 m^2 s)."""
@@ -974,7 +916,7 @@ class KneeExtensorOptimiser:
             status=str(stats.get("return_status", "unknown")),
             iterations=int(stats.get("iter_count", 0)),
             h_max_m=h_max,
-            warm=solver is self._solver_warm,
+            warm=solver is self._solver_warm_instance,
         )
 
     def _run_sqp(self, sqp: ReducedSqp, warm: WarmStart, params: np.ndarray) -> SolveOutcome:

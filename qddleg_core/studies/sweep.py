@@ -278,11 +278,14 @@ class KneeExtensorFactory:
     Attributes:
         config_path: ``optimiser.yaml``-style file; None for :class:`KneeExtensorConfig` defaults.
         overrides: ``(field, value)`` pairs applied on top (e.g. ``(("node_count", 30),)``).
+        solver: The optimiser's ``solver`` (``ipopt``, the reference, or one of
+            ``knee_extensor.SOLVERS``).
     """
 
     config_path: str | None = None
     overrides: tuple[tuple[str, Any], ...] = ()
     name: str = "knee_extensor"
+    solver: str = "ipopt"
 
     def config(self) -> Any:
         """The validated :class:`KneeExtensorConfig`."""
@@ -297,7 +300,7 @@ class KneeExtensorFactory:
         """A :class:`KneeExtensorOptimiser` (its solve signature is the LimitSolver's)."""
         from qddleg_core.optimisation.knee_extensor import KneeExtensorOptimiser
 
-        return KneeExtensorOptimiser(self.config())
+        return KneeExtensorOptimiser(self.config(), solver=self.solver)
 
 
 class _DetailedBox:
