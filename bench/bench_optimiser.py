@@ -3,12 +3,14 @@
 Side by side, on the same NLP (N = 50 unless --nodes):
 
 * ``solvers`` (issue 13): the reference IPOPT (``solver="ipopt"``, today's built-once warm
-  solve), the fast solver (``solver="fast"``) and the reduced-NLP SQP (``solver="sqp"``),
-  warm along the serpentine grid and cold at every point (three deterministic starts each),
-  interleaved point by point and repeated (``--repeats``) so all see the same machine load;
-  CPU and wall medians / p95; the largest |h_max(fast or sqp) - h_max(ipopt)|; the detailed
-  leg warm (IPOPT) along a row of the grid; the 10 x 10 sweep (``run_sweep``, 2 processes)
-  wall time;
+  solve), IPOPT with the adaptive barrier (``solver="fast"``), the reduced-NLP SQP
+  (``solver="sqp"``) and the reduced-NLP interior point (``solver="reduced_ipm"``), warm along
+  the serpentine grid and cold at every point (three deterministic starts each), interleaved
+  point by point and repeated (``--repeats``) so all see the same machine load; CPU and wall
+  medians / p95; the largest |h_max(solver) - h_max(ipopt)|; the detailed leg warm, reference
+  and ``fast``, interleaved along a row of the grid; the 10 x 10 sweep (``run_sweep``, 2
+  processes, build included) with the reference (one chain per row, the default) and with
+  ``reduced_ipm`` (one chain per row, and 5 rows per chain), and its largest difference;
 * ``built-once warm``: one KneeExtensorOptimiser, each solve warm-started from the previous
   (grid visited in serpentine order, so neighbours follow each other; the row-major order,
   which jumps from omega 37 back to 23 at every new torque, is reported too);
@@ -126,9 +128,8 @@ def _percentiles_ms(values_s: list[float]) -> str:
 def bench_solvers(config: KneeExtensorConfig, repeats: int) -> None:
     """The reference and the fast solver side by side (interleaved), plus the detailed leg and
     the sweep; prints the table."""
-    solvers = {
-        name: KneeExtensorOptimiser(config, solver=name) for name in ("ipopt", "fast", "sqp")
-    }
+    names = ("ipopt", "fast", "sqp", "reduced_ipm")
+    solvers = {name: KneeExtensorOptimiser(config, solver=name) for name in names}
     wall: dict[str, list[float]] = {f"{n} {m}": [] for n in solvers for m in ("warm", "cold")}
     cpu: dict[str, list[float]] = {key: [] for key in wall}
     iterations: dict[str, list[int]] = {key: [] for key in wall}
@@ -143,13 +144,13 @@ def bench_solvers(config: KneeExtensorConfig, repeats: int) -> None:
                 for name, optimiser in solvers.items():
                     key = f"{name} {mode}"
                     if mode == "cold":
-                        previous = (optimiser._previous, optimiser._sqp_multipliers)
+                        previous = (optimiser._previous, optimiser._reduced_multipliers)
                         optimiser.reset()
                     start_cpu = time.process_time()
                     plan = optimiser.solve(*point)
                     cpu[key].append(time.process_time() - start_cpu)
                     if mode == "cold":  # keep the warm chain going
-                        optimiser._previous, optimiser._sqp_multipliers = previous
+                        optimiser._previous, optimiser._reduced_multipliers = previous
                     wall[key].append(plan.solve_time_s)
                     iterations[key].append(plan.iterations)
                     heights[key][point] = plan.h_max_m
@@ -164,7 +165,7 @@ def bench_solvers(config: KneeExtensorConfig, repeats: int) -> None:
             f"  {key:<28}{_percentiles_ms(wall[key]):<30}{_percentiles_ms(cpu[key]):<30}"
             f"{np.median(iterations[key]):.0f}"
         )
-    for name in ("fast", "sqp"):
+    for name in names[1:]:
         for mode in ("warm", "cold"):
             other, reference = heights[f"{name} {mode}"], heights[f"ipopt {mode}"]
             diff = max(abs(other[p] - reference[p]) for p in grid(True))
@@ -174,37 +175,62 @@ def bench_solvers(config: KneeExtensorConfig, repeats: int) -> None:
     from qddleg_core.leg import load_leg_description
     from qddleg_core.optimisation.detailed_leg import DetailedLegOptimiser
 
-    leg = DetailedLegOptimiser(load_leg_description(), config)
-    leg.solve(tau_max_nm=float(TAUS[-1]), omega_max_rad_s=float(OMEGAS[-1]))
-    leg_wall, leg_cpu = [], []
+    legs = {
+        name: DetailedLegOptimiser(load_leg_description(), config, solver=name)
+        for name in ("ipopt", "fast")
+    }
+    leg_wall: dict[str, list[float]] = {name: [] for name in legs}
+    leg_cpu: dict[str, list[float]] = {name: [] for name in legs}
+    leg_iterations: dict[str, list[int]] = {name: [] for name in legs}
+    leg_heights: dict[str, list[float]] = {name: [] for name in legs}
+    for leg in legs.values():
+        leg.solve(tau_max_nm=float(TAUS[-1]), omega_max_rad_s=float(OMEGAS[-1]))
     for _ in range(repeats):
         for omega in list(OMEGAS[::-1]) + list(OMEGAS):
-            start_cpu = time.process_time()
-            plan = leg.solve(tau_max_nm=float(TAUS[-1]), omega_max_rad_s=float(omega))
-            leg_cpu.append(time.process_time() - start_cpu)
-            leg_wall.append(plan.solve_time_s)
-    print(
-        f"  {'detailed leg warm (ipopt)':<28}{_percentiles_ms(leg_wall):<30}"
-        f"{_percentiles_ms(leg_cpu):<30}(fast: not implemented)"
-    )
+            for name, leg in legs.items():
+                start_cpu = time.process_time()
+                plan = leg.solve(tau_max_nm=float(TAUS[-1]), omega_max_rad_s=float(omega))
+                leg_cpu[name].append(time.process_time() - start_cpu)
+                leg_wall[name].append(plan.solve_time_s)
+                leg_iterations[name].append(plan.iterations)
+                leg_heights[name].append(plan.h_max_m)
+    for name in legs:
+        print(
+            f"  {'detailed leg warm (' + name + ')':<28}{_percentiles_ms(leg_wall[name]):<30}"
+            f"{_percentiles_ms(leg_cpu[name]):<30}{np.median(leg_iterations[name]):.0f}"
+        )
+    leg_diff = max(abs(a - b) for a, b in zip(leg_heights["fast"], leg_heights["ipopt"]))
+    print(f"  max |h_max(detailed fast) - h_max(detailed ipopt)|: {leg_diff:.2e} m")
 
     from qddleg_core.studies import sweep
 
-    walls = []
+    variants = (("ipopt", 1), ("reduced_ipm", 1), ("reduced_ipm", 5))
+    walls: dict[tuple[str, int], list[float]] = {variant: [] for variant in variants}
+    surfaces: dict[tuple[str, int], np.ndarray] = {}
+    converged: dict[tuple[str, int], int] = {}
     for _ in range(repeats):
-        sweep._SOLVERS.clear()  # every run pays its own solver build
-        started = time.perf_counter()
-        result = sweep.run_sweep(
-            sweep.SweepGrid.from_ranges(6.2, 9.7, 10, 23.0, 37.0, 10),
-            factory=sweep.KneeExtensorFactory(),
-            workers=2,
+        for solver, rows_per_chain in variants:
+            sweep._SOLVERS.clear()  # every run pays its own solver build
+            started = time.perf_counter()
+            result = sweep.run_sweep(
+                sweep.SweepGrid.from_ranges(6.2, 9.7, 10, 23.0, 37.0, 10),
+                factory=sweep.KneeExtensorFactory(solver=solver),
+                workers=2,
+                rows_per_chain=rows_per_chain,
+            )
+            walls[(solver, rows_per_chain)].append(time.perf_counter() - started)
+            surfaces[(solver, rows_per_chain)] = result.h_max_matrix()
+            converged[(solver, rows_per_chain)] = result.success_count
+    for variant in variants:
+        solver, rows_per_chain = variant
+        diff = float(np.max(np.abs(surfaces[variant] - surfaces[variants[0]])))
+        print(
+            f"  sweep 10 x 10 {solver:<11} {rows_per_chain} row(s)/chain, 2 processes, build "
+            f"included: wall median {np.median(walls[variant]):.2f} s (min "
+            f"{min(walls[variant]):.2f}, max {max(walls[variant]):.2f}), converged "
+            f"{converged[variant]}/100, max |h_max - ipopt sweep| {diff:.2e} m"
         )
-        walls.append(time.perf_counter() - started)
-    print(
-        f"  sweep 10 x 10, 2 processes, build included: wall median {np.median(walls):.2f} s "
-        f"(min {min(walls):.2f}, max {max(walls):.2f}), converged {result.success_count}/100, "
-        f"load average {os.getloadavg()[0]:.2f}"
-    )
+    print(f"  load average {os.getloadavg()[0]:.2f}")
 
 
 def bench_service(config_file: Path, calls: int) -> dict[str, list[float]] | str:

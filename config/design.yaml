@@ -12,6 +12,7 @@ design:
     rows_per_chain: 1        # grid rows per warm-start chain (fixes the results)
     workers: 0               # local worker processes; 0 = every core
     model: knee_extensor     # or detailed_leg (box limits on the realistic leg)
+    solver: ipopt            # knee extensor's warm solver: ipopt | fast | sqp | reduced_ipm
   aor:
     # Thesis Figure 2.3: "a typical motor's speed-torque curve scaled by gear ratio of 23:1".
     motor: thesis_knee_bldc

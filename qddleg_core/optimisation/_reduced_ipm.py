@@ -43,6 +43,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from qddleg_core import GRAVITY_M_S2, bezier
+from qddleg_core.optimisation._reduced_sqp import ReducedSqp, reduced_bounds
 
 IPM_MAX_ITERATIONS = 40
 """A warm interior-point run that has not converged after this many iterations fails."""
@@ -107,20 +108,15 @@ class ReducedKneeExtensorModel:
         self._v_alpha = velocity[:, 1:5] * (c.weight_n / mass)
         self._f0 = force[:, 0] * c.weight_n
         self._f_alpha = force[:, 1:5] * c.weight_n
-        from qddleg_core.optimisation._reduced_sqp import ReducedSqp
-
-        z_low, z_high = ReducedSqp.height_range(c)
-        self.height_range_m = (z_low, z_high)
-        self.lbg = np.concatenate(
-            [np.full(n - 1, z_low), -np.ones(n), np.full(n, -np.inf), np.zeros(n - 2), [0.0]]
-        )
-        self.ubg = np.concatenate(
-            [np.full(n - 1, z_high), np.ones(n), np.ones(n), np.full(n - 2, np.inf), [np.inf]]
-        )
-        self.lbx = np.array([z_low, -np.inf, -np.inf, -np.inf, -np.inf, c.stance_time_min_s])
-        self.ubx = np.array([z_high, np.inf, np.inf, np.inf, np.inf, c.stance_time_max_s])
-        self.lbx = self.lbx / self.scale
-        self.ubx = self.ubx / self.scale
+        # Constant parts of the node values' gradients (n x 6, scaled y).
+        self._grad_z_template = np.zeros((n, 6))
+        self._grad_z_template[:, 0] = 0.1
+        self._grad_zero = np.zeros((n, 6))
+        self._grad_fz = np.zeros((n, 6))
+        self._grad_fz[:, 1:5] = self._f_alpha
+        self._grad_force_rows = self._grad_fz[1 : n - 1] / c.weight_n
+        self.height_range_m = ReducedSqp.height_range(c)
+        self.lbg, self.ubg, self.lbx, self.ubx = reduced_bounds(c, self.scale)
         self.row_count = int(self.lbg.size)
         # Row groups (slices into the rows).
         self._g_height = slice(0, n - 1)
@@ -167,74 +163,69 @@ class ReducedKneeExtensorModel:
         """Objective, rows, gradient, Jacobian and (with ``row_multipliers`` ``lam``) the Hessian
         of ``f + lam^T g`` at scaled ``y`` and limits ``params = [tau_max, omega_max]``."""
         n, length = self.node_count, self.length_m
-        tau_max, omega_max = float(params[0]), float(params[1])
+        inv_tau, inv_omega = 1.0 / float(params[0]), 1.0 / float(params[1])
         stance = 0.1 * y[5]
         z, zd, fz, u, v = self._node_values(y)
-        # Gradients of the node values (n x 6) in scaled y.
-        grad_z = np.zeros((n, 6))
-        grad_z[:, 0] = 0.1
+        # Gradients of the node values (n x 6) in scaled y: z = 0.1 y0 + T^2 u(alpha),
+        # zdot = T v(alpha) and F_z = f(alpha), with T = 0.1 y5.
+        grad_z = self._grad_z_template.copy()
         grad_z[:, 1:5] = stance**2 * self._p_alpha
         grad_z[:, 5] = 0.2 * stance * u
-        grad_zd = np.zeros((n, 6))
+        grad_zd = self._grad_zero.copy()
         grad_zd[:, 1:5] = stance * self._v_alpha
         grad_zd[:, 5] = 0.1 * v
-        grad_fz = np.zeros((n, 6))
-        grad_fz[:, 1:5] = self._f_alpha
-        # sin(q_knee / 2) = hs(z) and its derivatives in z.
-        ratio = z / (2.0 * length)
-        one_minus = np.maximum(1.0 - ratio**2, _HALF_SIN_FLOOR)
+        # sin(q_knee / 2) = hs(z) = sqrt(1 - r^2), r = z / 2l, and the rows' factors of z:
+        # speed row zd * b(z) / omega with b = 1 / (l hs), torque row fz * e(z) / tau, e = l hs.
+        ratio = z * (0.5 / length)
+        one_minus = np.maximum(1.0 - ratio * ratio, _HALF_SIN_FLOOR)
         hs = np.sqrt(one_minus)
-        hs_1 = -ratio / hs / (2.0 * length)
-        hs_2 = -1.0 / (hs * one_minus) / (4.0 * length**2)
-        # Speed row zd * b(z) / omega with b = 1 / (l hs); torque row fz * e(z) / tau, e = l hs.
-        b = 1.0 / (length * hs)
-        b_1 = -hs_1 / (length * hs**2)
-        b_2 = (2.0 * hs_1**2 / hs**3 - hs_2 / hs**2) / length
-        e, e_1, e_2 = length * hs, length * hs_1, length * hs_2
+        inv_hs = 1.0 / hs
+        b = inv_hs * (1.0 / length)
+        b_1 = ratio * inv_hs / one_minus * (0.5 / length**2)  # db/dz
+        e = length * hs
+        e_1 = -0.5 * ratio * inv_hs  # de/dz
+        speed_a = b * inv_omega  # d row / d zd
+        speed_z = zd * b_1 * inv_omega  # d row / d z
+        torque_f = e * inv_tau  # d row / d fz
+        torque_z = fz * e_1 * inv_tau  # d row / d z
 
-        rows = np.empty(self.row_count)
-        rows[self._g_height] = z[1:]
-        rows[self._g_speed] = zd * b / omega_max
-        rows[self._g_torque] = fz * e / tau_max
-        rows[self._g_force] = fz[1 : n - 1] / self.weight_n
-        rows[self._g_take_off] = zd[-1]
-        jac = np.empty((self.row_count, 6))
-        jac[self._g_height] = grad_z[1:]
-        jac[self._g_speed] = (b[:, None] * grad_zd + (zd * b_1)[:, None] * grad_z) / omega_max
-        jac[self._g_torque] = (e[:, None] * grad_fz + (fz * e_1)[:, None] * grad_z) / tau_max
-        jac[self._g_force] = grad_fz[1 : n - 1] / self.weight_n
-        jac[self._g_take_off] = grad_zd[-1]
+        rows = np.concatenate(
+            [z[1:], zd * speed_a, fz * torque_f, fz[1 : n - 1] / self.weight_n, zd[-1:]]
+        )
+        jac = np.concatenate(
+            [
+                grad_z[1:],
+                speed_a[:, None] * grad_zd + speed_z[:, None] * grad_z,
+                torque_f[:, None] * self._grad_fz + torque_z[:, None] * grad_z,
+                self._grad_force_rows,
+                grad_zd[-1:],
+            ]
+        )
         h_max = z[-1] + zd[-1] ** 2 / (2.0 * GRAVITY_M_S2)
-        gradient = -(grad_z[-1] + zd[-1] * grad_zd[-1] / GRAVITY_M_S2)
+        gradient = -(grad_z[-1] + (zd[-1] / GRAVITY_M_S2) * grad_zd[-1])
         evaluation = ReducedEvaluation(-h_max, gradient, rows, jac)
         if row_multipliers is None:
             return evaluation, None
 
         lam = row_multipliers
-        # Weights of the second derivatives of z and zdot (which act only on T x (T, alpha)),
-        # and of the outer products grad_a grad_b^T, summed over the rows and the objective.
-        w_z2 = np.zeros(n)  # sum_i lam_i * d row_i / d z_k  -> coefficient of hess(z_k)
-        w_zd2 = np.zeros(n)  # ... coefficient of hess(zd_k)
-        w_zz = np.zeros(n)  # coefficient of grad_z grad_z^T
-        w_zdz = np.zeros(n)  # coefficient of grad_zd grad_z^T + grad_z grad_zd^T
-        w_fz = np.zeros(n)  # coefficient of grad_fz grad_z^T + sym
-        lam_h = lam[self._g_height]
-        lam_s = lam[self._g_speed] / omega_max
-        lam_t = lam[self._g_torque] / tau_max
-        w_z2[1:] += lam_h
-        w_zd2 += lam_s * b
-        w_z2 += lam_s * zd * b_1 + lam_t * fz * e_1
-        w_zdz += lam_s * b_1
-        w_zz += lam_s * zd * b_2 + lam_t * fz * e_2
-        w_fz += lam_t * e_1
-        w_zd2[-1] += lam[self._g_take_off]
-        # The objective -(z_N + zd_N^2 / 2g).
+        lam_s = lam[self._g_speed]
+        lam_t = lam[self._g_torque]
+        # Second derivatives in z of the row factors.
+        b_2 = (1.0 + 2.0 * ratio * ratio) * inv_hs / (one_minus * one_minus) * (0.25 / length**3)
+        e_2 = -(0.25 / length) * inv_hs / one_minus
+        # Weights (per node) of: hess(z_k), hess(zd_k), grad_z grad_z^T, and the symmetric
+        # products grad_zd grad_z^T, grad_fz grad_z^T; rows and the objective -(z_N + zd_N^2/2g).
+        w_z2 = lam_s * speed_z + lam_t * torque_z
+        w_z2[1:] += lam[self._g_height]
         w_z2[-1] -= 1.0
-        w_zd2[-1] -= zd[-1] / GRAVITY_M_S2
-        hess = -np.outer(grad_zd[-1], grad_zd[-1]) / GRAVITY_M_S2
-        hess += grad_z.T @ (w_zz[:, None] * grad_z)
-        cross = grad_zd.T @ (w_zdz[:, None] * grad_z) + grad_fz.T @ (w_fz[:, None] * grad_z)
-        hess += cross + cross.T
+        w_zd2 = lam_s * speed_a
+        w_zd2[-1] += lam[self._g_take_off] - zd[-1] / GRAVITY_M_S2
+        w_zz = lam_s * zd * b_2 * inv_omega + lam_t * fz * e_2 * inv_tau
+        w_zdz = lam_s * b_1 * inv_omega
+        w_fz = lam_t * e_1 * inv_tau
+        cross = (w_zdz[:, None] * grad_zd + w_fz[:, None] * self._grad_fz).T @ grad_z
+        hess = grad_z.T @ (w_zz[:, None] * grad_z) + cross + cross.T
+        hess -= np.outer(grad_zd[-1], grad_zd[-1]) * (1.0 / GRAVITY_M_S2)
         # Second derivatives of the node values: z_TT = 0.02 u, z_Talpha = 0.2 T P_alpha,
         # zd_Talpha = 0.1 V_alpha (the others vanish).
         hess[5, 5] += 0.02 * float(w_z2 @ u)
@@ -299,10 +290,6 @@ class ReducedInteriorPoint:
         self._stacked_jacobian = np.zeros((rows + 6, 6))
         self._stacked_jacobian[rows:] = np.eye(6)
         self._stacked_values = np.zeros(rows + 6)
-        # lam = A z: -z on a row's lower side, +z on its upper side (variables: none).
-        self._multiplier_map = np.zeros((rows, self.constraint_count))
-        self._multiplier_map[lower_rows, np.arange(lower_rows.size)] = -1.0
-        self._multiplier_map[upper_rows, lower_rows.size + np.arange(upper_rows.size)] = 1.0
 
     def constraints(self, evaluation: ReducedEvaluation, y: np.ndarray) -> np.ndarray:
         """``c(y)`` of an evaluation at ``y``."""
@@ -319,7 +306,11 @@ class ReducedInteriorPoint:
     def _row_multipliers(self, z: np.ndarray) -> np.ndarray:
         """The rows' multipliers ``lam`` of ``f + lam^T g`` for constraint multipliers ``z``
         of ``f - z^T c``: ``-z`` on a lower side, ``+z`` on an upper side."""
-        return self._multiplier_map @ z
+        lam = np.zeros(self.model.row_count)
+        split = self._lower_rows.size
+        lam[self._lower_rows] = -z[:split]
+        lam[self._upper_rows] += z[split : self._row_split]
+        return lam
 
     def solve(
         self,
@@ -337,42 +328,41 @@ class ReducedInteriorPoint:
             max_iterations = IPM_MAX_ITERATIONS
         m = self.model
         y = np.clip(np.array(y0, dtype=float), m.lbx, m.ubx)
-        evaluation, _ = m.evaluate(y, params, None)
-        s = np.maximum(self.constraints(evaluation, y), IPM_PUSH)
         mu = mu_init
-        if multipliers0 is None or multipliers0.shape != s.shape:
-            z = np.clip(mu / s, IPM_PUSH, 1e3)
-        else:
+        known = multipliers0 is not None and multipliers0.shape == (self.constraint_count,)
+        if known:  # the first evaluation gives the slacks too
+            assert multipliers0 is not None
             z = np.maximum(np.array(multipliers0, dtype=float), IPM_PUSH)
+            s = np.zeros(0)
+        else:
+            evaluation, _ = m.evaluate(y, params, None)
+            s = np.maximum(self.constraints(evaluation, y), IPM_PUSH)
+            z = np.clip(mu / s, IPM_PUSH, 1e3)
         status, delta = "Maximum_Iterations_Exceeded", 0.0
         for iteration in range(max_iterations + 1):
             evaluation, hess = m.evaluate(y, params, self._row_multipliers(z))
             assert hess is not None
             c = self.constraints(evaluation, y)
+            if s.size == 0:
+                s = np.maximum(c, IPM_PUSH)
             jac = self._jacobian(evaluation)
             if not (np.all(np.isfinite(c)) and np.all(np.isfinite(hess))):
                 return IpmResult(y, s, z, False, "Non_Finite_Evaluation", iteration)
             dual = evaluation.gradient - jac.T @ z
             primal = c - s
+            complementarity = s * z
             # IPOPT's scaled optimality error (s_d, s_c with s_max = 100).
             scale_d = max(100.0, float(np.sum(z)) / z.size) / 100.0
-            error_0 = max(
-                float(np.max(np.abs(dual))) / scale_d,
-                float(np.max(np.abs(primal))),
-                float(np.max(np.abs(s * z))) / scale_d,
-            )
-            if error_0 <= tolerance:
+            feasibility = max(float(np.max(np.abs(dual))) / scale_d, float(np.max(np.abs(primal))))
+            if max(feasibility, float(np.max(complementarity)) / scale_d) <= tolerance:
                 return IpmResult(y, s, z, True, "Solve_Succeeded", iteration)
             if iteration == max_iterations:
                 break
-            while True:  # the barrier update (possibly several in one iteration, as IPOPT)
-                error_mu = max(
-                    float(np.max(np.abs(dual))) / scale_d,
-                    float(np.max(np.abs(primal))),
-                    float(np.max(np.abs(s * z - mu))) / scale_d,
-                )
-                if error_mu > 10.0 * mu or mu <= tolerance / 10.0:
-                    break
+            # The barrier update (possibly several in one iteration, as IPOPT).
+            while mu > tolerance / 10.0 and (
+                max(feasibility, float(np.max(np.abs(complementarity - mu))) / scale_d)
+                <= 10.0 * mu
+            ):
                 mu = max(tolerance / 10.0, min(0.2 * mu, mu**1.5))
             sigma = z / s
             rhs = -dual - jac.T @ (z - mu / s + sigma * primal)
@@ -395,10 +385,9 @@ class ReducedInteriorPoint:
 
 def _fraction_to_boundary(value: np.ndarray, step: np.ndarray, tau: float) -> float:
     """The largest ``alpha`` in (0, 1] with ``value + alpha step >= (1 - tau) value``."""
-    shrinking = step < 0.0
-    if not np.any(shrinking):
-        return 1.0
-    return float(min(1.0, np.min(-tau * value[shrinking] / step[shrinking])))
+    # value > 0: value + alpha step >= (1 - tau) value  <=>  alpha (-step / value) <= tau.
+    ratio = float(np.max(-step / value))
+    return 1.0 if ratio <= tau else tau / ratio
 
 
 def _solve_positive_definite(

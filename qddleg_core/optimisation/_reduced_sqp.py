@@ -47,6 +47,24 @@ SQP_FEASIBILITY_TOLERANCE = 1e-9
 """Convergence: the largest (scaled) constraint violation."""
 
 
+def reduced_bounds(
+    config: Any, scale: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``lbg, ubg, lbx, ubx`` of the reduced NLP (rows: ``z[1:]`` in the height range, the
+    knee speed and torque rows, ``F_z >= 0`` inside, ``zdot(T_st) >= 0``; variables scaled)."""
+    n = config.node_count
+    z_low, z_high = ReducedSqp.height_range(config)
+    lbg = np.concatenate(
+        [np.full(n - 1, z_low), -np.ones(n), np.full(n, -np.inf), np.zeros(n - 2), [0.0]]
+    )
+    ubg = np.concatenate(
+        [np.full(n - 1, z_high), np.ones(n), np.ones(n), np.full(n - 2, np.inf), [np.inf]]
+    )
+    lbx = np.array([z_low, -np.inf, -np.inf, -np.inf, -np.inf, config.stance_time_min_s])
+    ubx = np.array([z_high, np.inf, np.inf, np.inf, np.inf, config.stance_time_max_s])
+    return lbg, ubg, lbx / scale, ubx / scale
+
+
 @dataclass(frozen=True, eq=False)
 class SqpResult:
     """One SQP run: scaled solution, multipliers, status, iterations."""
@@ -83,7 +101,6 @@ class ReducedSqp:
         half_sin = ca.sqrt(ca.fmax(1.0 - (z / (2.0 * length)) ** 2, 1e-12))
         tau_max, omega_max = p[0], p[1]
         h_max = z[-1] + zd[-1] ** 2 / (2.0 * GRAVITY_M_S2)
-        z_low, z_high = self.height_range(c)
         g = ca.vertcat(
             z[1:],  # z[0] = z0 is a variable bound
             zd / (omega_max * length * half_sin),  # -qdot_knee / omega_max
@@ -92,16 +109,7 @@ class ReducedSqp:
             zd[n - 1],
         )
         self.constraint_count = int(g.shape[0])
-        self.lbg = np.concatenate(
-            [np.full(n - 1, z_low), -np.ones(n), np.full(n, -np.inf), np.zeros(n - 2), [0.0]]
-        )
-        self.ubg = np.concatenate(
-            [np.full(n - 1, z_high), np.ones(n), np.ones(n), np.full(n - 2, np.inf), [np.inf]]
-        )
-        self.lbx = np.array([z_low, -np.inf, -np.inf, -np.inf, -np.inf, c.stance_time_min_s])
-        self.ubx = np.array([z_high, np.inf, np.inf, np.inf, np.inf, c.stance_time_max_s])
-        self.lbx /= self.scale
-        self.ubx /= self.scale
+        self.lbg, self.ubg, self.lbx, self.ubx = reduced_bounds(c, self.scale)
         lam = ca.SX.sym("lam", self.constraint_count)
         f = -h_max
         lagrangian = f + ca.dot(lam, g)

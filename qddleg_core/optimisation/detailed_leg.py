@@ -635,18 +635,6 @@ class DetailedLegOptimiser:
         params = np.array([ratio, *hip.parameters(), *knee.parameters()])
         limits = tuple(float(v) for v in params)
 
-        def make_plan(
-            x: np.ndarray,
-            success: bool,
-            status: str,
-            iterations: int,
-            elapsed_s: float,
-            extras: dict[str, float],
-        ) -> JumpPlan:
-            return self._plan(
-                x, params, ratio, hip, knee, success, status, iterations, elapsed_s, extras
-            )
-
         plan, kept = solve_target_apex(
             target,
             limits,
@@ -658,7 +646,9 @@ class DetailedLegOptimiser:
             run_target=lambda x0, warm: self._run(x0, params, warm=warm, target_apex_m=target),
             cold_guess=self.initial_guess,
             joule_heat=lambda x: self._joule_heat_of(x, params),
-            make_plan=make_plan,
+            make_plan=lambda x, success, status, iterations, elapsed, extras: self._plan(
+                x, params, ratio, hip, knee, success, status, iterations, elapsed, extras
+            ),
         )
         if kept is not None:
             self._previous_target = kept

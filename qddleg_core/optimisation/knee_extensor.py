@@ -747,24 +747,20 @@ class KneeExtensorOptimiser:
                 fallback = True
                 outcome = self._run(self._solver_warm, warm.x, params, {})
                 iterations += outcome.iterations
-            if outcome.needs_cold_check(warm, limits_grew(warm.limits, (tau, omega))):
-                cold, cold_iterations, cold_index = self._solve_cold(params)
-                iterations += cold_iterations
-                cold_checked = True
-                if cold.at_least_as_good_as(outcome):
-                    outcome, start_index = cold, cold_index
         else:
             outcome = self._run(self._solver_warm, warm.x, params, warm.multipliers())
             iterations = outcome.iterations
             # A failed fast warm solve falls back to the reference IPOPT: the cold check below
             # runs it (cold solves are the reference's).
             fallback = self.solver == "fast" and not outcome.success
-            if outcome.needs_cold_check(warm, limits_grew(warm.limits, (tau, omega))):
-                cold, cold_iterations, cold_index = self._solve_cold(params)
-                iterations += cold_iterations
-                cold_checked = True
-                if cold.at_least_as_good_as(outcome):
-                    outcome, start_index = cold, cold_index
+        if warm is not None and outcome.needs_cold_check(
+            warm, limits_grew(warm.limits, (tau, omega))
+        ):
+            cold, cold_iterations, cold_index = self._solve_cold(params)
+            iterations += cold_iterations
+            cold_checked = True
+            if cold.at_least_as_good_as(outcome):
+                outcome, start_index = cold, cold_index
         elapsed = time.perf_counter() - start
         if outcome.success:  # a failure keeps the previous success, and is never a start
             full = outcome.lam_x.size == self.variable_count  # else the SQP's reduced ones
@@ -807,18 +803,6 @@ class KneeExtensorOptimiser:
             outcome = self._run(self._solver_cold, x0, params, {}, target)
             return dataclasses.replace(outcome, warm=warm)
 
-        def make_plan(
-            x: np.ndarray,
-            success: bool,
-            status: str,
-            iterations: int,
-            elapsed_s: float,
-            extras: dict[str, float],
-        ) -> JumpPlan:
-            return self._plan_from_solution(
-                x, tau, omega, success, status, iterations, elapsed_s, extras
-            )
-
         plan, kept = solve_target_apex(
             target,
             (tau, omega),
@@ -830,7 +814,11 @@ class KneeExtensorOptimiser:
             run_target=run_target,
             cold_guess=self.initial_guess,
             joule_heat=self._joule_heat_of,
-            make_plan=make_plan,
+            make_plan=lambda x, success, status, iterations, elapsed, extras: (
+                self._plan_from_solution(
+                    x, tau, omega, success, status, iterations, elapsed, extras
+                )
+            ),
         )
         if kept is not None:
             self._previous_target = kept

@@ -296,6 +296,13 @@ class KneeExtensorFactory:
         )
         return config.replace(**dict(self.overrides)) if self.overrides else config
 
+    def check_solver(self) -> None:
+        """Raise :class:`ConfigError` if ``solver`` is not one of ``knee_extensor.SOLVERS``."""
+        from qddleg_core.optimisation.knee_extensor import SOLVERS
+
+        if self.solver not in SOLVERS:
+            raise ConfigError("sweep.solver", f"must be one of {SOLVERS}, got {self.solver!r}")
+
     def build(self) -> LimitSolver:
         """A :class:`KneeExtensorOptimiser` (its solve signature is the LimitSolver's)."""
         from qddleg_core.optimisation.knee_extensor import KneeExtensorOptimiser

@@ -54,6 +54,11 @@ def add_sweep_options(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--model", choices=("knee_extensor", "detailed_leg"), help="optimiser model")
     run.add_argument("--leg", help="leg YAML for --model detailed_leg (default config/leg.yaml)")
     run.add_argument("--optimiser-config", help="optimiser.yaml for the knee extensor")
+    run.add_argument(
+        "--solver",
+        help="knee extensor's warm solver: ipopt (reference, default), fast, sqp, reduced_ipm "
+        "(docs/optimiser.md)",
+    )
     run.add_argument("--node-count", type=int, help="optimiser nodes N (override)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--design-config", help="design.yaml (default config/design.yaml)")
@@ -93,8 +98,11 @@ def sweep_from_args(args: argparse.Namespace) -> Any:
     model = pick("model", "model", "knee_extensor")
     factory: Any
     if model == "knee_extensor":
-        factory = KneeExtensorFactory(args.optimiser_config, overrides)
+        factory = KneeExtensorFactory(
+            args.optimiser_config, overrides, solver=str(pick("solver", "solver", "ipopt"))
+        )
         factory.config()  # validate now: a bad config is a one-line error, not a worker crash
+        factory.check_solver()
     elif model == "detailed_leg":
         factory = DetailedLegFactory(args.leg, None, overrides)
         factory.build()
