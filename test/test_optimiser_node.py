@@ -97,6 +97,20 @@ def test_optimiser_node_serves_plans(start_node, ros_node) -> None:
     np.testing.assert_allclose(plan.z_m, expected.z_m, atol=1e-6)
     assert np.max(np.abs(plan.knee_torque_nm)) <= 8.0 * (1 + 1e-6)
 
+    # 3b. The solver parameter (issue 13): reduced_ipm rebuilds the optimiser (a cold solve,
+    # the reference's), then solves warm, to the reference IPOPT's optimum at both limits.
+    for tau, omega in ((8.3, 31.0), (8.6, 32.0)):
+        plan = optimise(
+            ros_node, timeout_s=20.0, solver="reduced_ipm", tau_max=tau, omega_max=omega
+        )
+        expected = reference_optimiser.solve(tau, omega)
+        assert plan.h_max_m == pytest.approx(expected.h_max_m, abs=1e-6), (tau, omega)
+        assert np.max(np.abs(plan.knee_torque_nm)) <= tau * (1 + 1e-6)
+    assert plan.extras["warm_started"] == 1.0 and plan.extras["fallback"] == 0.0
+    with pytest.raises(OptimiseError, match="solver"):
+        set_optimiser_parameters(ros_node, solver="newton")
+    set_optimiser_parameters(ros_node, solver="ipopt", tau_max=8.0, omega_max=30.0)
+
     # 4. Bad values are rejected with a reason; the node keeps its last good values and serves.
     for bad, reason in (
         ({"tau_max": -1.0}, "tau_max"),
@@ -237,11 +251,11 @@ def test_the_plan_describes_itself_for_both_models(start_node, ros_node) -> None
     pairing = PlanPairing()
     updates = []
     ros_node.create_subscription(
-        String, JUMP_PLAN_INFO_TOPIC, lambda m: updates.append(pairing.add_info(m)),
-        PLAN_INFO_QOS)
+        String, JUMP_PLAN_INFO_TOPIC, lambda m: updates.append(pairing.add_info(m)), PLAN_INFO_QOS
+    )
     ros_node.create_subscription(
-        JointTrajectory, JUMP_PLAN_TOPIC, lambda m: updates.append(pairing.add_plan(m)),
-        PLAN_QOS)
+        JointTrajectory, JUMP_PLAN_TOPIC, lambda m: updates.append(pairing.add_plan(m)), PLAN_QOS
+    )
     assert spin_until(
         ros_node, lambda: pairing.current is not None and pairing.current.described, 10.0
     ), process.output()
@@ -260,8 +274,7 @@ def test_the_plan_describes_itself_for_both_models(start_node, ros_node) -> None
 
     described = optimise(ros_node, timeout_s=60.0)
     assert described.model == "detailed_leg" and described.h_max_m < described.take_off_apex_m
-    boxed = optimise(ros_node, timeout_s=60.0, model="knee_extensor", tau_max=9.7,
-                     omega_max=37.0)
+    boxed = optimise(ros_node, timeout_s=60.0, model="knee_extensor", tau_max=9.7, omega_max=37.0)
     assert boxed.model == "knee_extensor"
     assert boxed.joint_limits["knee"].peak_torque_nm == 9.7
     assert boxed.joint_limits["knee"].stall_torque_nm is None
