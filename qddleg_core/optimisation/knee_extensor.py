@@ -382,8 +382,9 @@ class KneeExtensorOptimiser:
 
     Args:
         config: Validated model, limits and solver settings.
-        solver: ``"ipopt"`` (default, the reference), ``"fast"`` or ``"sqp"`` (experimental:
-            warm solves by an SQP on the reduced 6-variable NLP), see :data:`SOLVERS`.
+        solver: ``"ipopt"`` (default, the reference), ``"fast"``, ``"sqp"`` (experimental:
+            warm solves by an SQP on the reduced 6-variable NLP) or ``"reduced_ipm"`` (warm
+            solves by an interior point on the reduced NLP), see :data:`SOLVERS`.
         dense_torque_bound: Also enforce the knee-torque bound at
             :data:`DENSE_TORQUE_POINTS_PER_INTERVAL` points between every two nodes (off by
             default: it makes solves 3-5 x slower, see ``docs/optimiser.md``).
