@@ -954,13 +954,13 @@ class KneeExtensorOptimiser:
             multipliers,
             tolerance=self.config.solver_tolerance,
         )
-        x = np.zeros(self.variable_count)
-        x[:6] = result.y * model.scale
-        q, qd = model.joints(result.y)
-        x[self._q_slice()] = q.reshape(-1)
-        x[self._qd_slice()] = qd.reshape(-1)
+        x = np.array(warm.x, dtype=float)  # a failed run's iterate is not kept
         h_max = math.nan
         if result.success:
+            x[:6] = result.y * model.scale
+            q, qd = model.joints(result.y)
+            x[self._q_slice()] = q.reshape(-1)
+            x[self._qd_slice()] = qd.reshape(-1)
             h_max = float(model.nodes(result.y)[4][0])
             self._reduced_multipliers = (x, result.multipliers, np.zeros(0))
         return SolveOutcome(
