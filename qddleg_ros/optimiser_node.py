@@ -23,6 +23,9 @@ stand's controller accepts).
   and takes the plan once, described; a late joiner gets both latched samples in either order
   and :class:`~qddleg_msgs_py.conversions.PlanPairing` pairs them by stamp.
 * Topic ``/diagnostics`` at 1 Hz.
+* ``solver``: the warm-solve method (``ipopt``, the reference and default, ``fast``, ``sqp``,
+  ``reduced_ipm``; docs/optimiser.md); changing it rebuilds the optimiser. Cold and target
+  solves are the reference IPOPT's whatever the choice.
 * Parameters: every :class:`~qddleg_core.optimisation.knee_extensor.KneeExtensorConfig` field,
   ``tau_max`` (N m) and ``omega_max`` (rad/s) being the effective, after-gear limits; invalid
   values are rejected with a reason and the node keeps its last good values. Changing a model
