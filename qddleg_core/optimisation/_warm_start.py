@@ -19,8 +19,9 @@ still feasible, so that result is provably not the optimum).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -153,3 +154,43 @@ class SolveOutcome:
         if max_iterations is not None and self.iterations > max_iterations:
             return True
         return limits_grew and self.h_max_m < start.h_max_m - MONOTONE_TOLERANCE_M
+
+
+def run_ipopt(
+    solver: Any,
+    x0: np.ndarray,
+    params: np.ndarray,
+    bounds: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    target_apex_m: float,
+    apex_of: Callable[[np.ndarray], float],
+    warm: bool,
+    multipliers: dict[str, np.ndarray] | None = None,
+) -> SolveOutcome:
+    """One IPOPT run of a jump NLP (CasADi ``nlpsol`` whose parameters end with the heat
+    weight) from ``x0`` clipped into ``bounds = (lbx, ubx, lbg, ubg)``: a target > 0 (its
+    bounds already fixed in ``lbg``/``ubg`` by the caller) sets the heat weight 1, so the run
+    minimises the Joule-heat proxy instead of maximising the apex. ``apex_of(x)`` gives a
+    success's apex (NaN on failure)."""
+    lbx, ubx, lbg, ubg = bounds
+    result = solver(
+        x0=np.clip(x0, lbx, ubx),
+        p=np.append(params, 1.0 if target_apex_m > 0.0 else 0.0),  # [..., heat_weight]
+        lbx=lbx,
+        ubx=ubx,
+        lbg=lbg,
+        ubg=ubg,
+        **(multipliers or {}),
+    )
+    stats = solver.stats()
+    x_opt = np.asarray(result["x"]).reshape(-1)
+    success = bool(stats.get("success", False))
+    return SolveOutcome(
+        x=x_opt,
+        lam_x=np.asarray(result["lam_x"]).reshape(-1),
+        lam_g=np.asarray(result["lam_g"]).reshape(-1),
+        success=success,
+        status=str(stats.get("return_status", "unknown")),
+        iterations=int(stats.get("iter_count", 0)),
+        h_max_m=apex_of(x_opt) if success else math.nan,
+        warm=warm,
+    )

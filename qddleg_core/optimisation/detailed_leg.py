@@ -61,6 +61,7 @@ from qddleg_core.optimisation._warm_start import (
     WarmStart,
     limits_grew,
     limits_near,
+    run_ipopt,
 )
 from qddleg_core.optimisation.knee_extensor import (
     FORCE_ORDER,
@@ -703,32 +704,15 @@ class DetailedLegOptimiser:
             lbg, ubg = lbg.copy(), ubg.copy()
             lbg[-1] = ubg[-1] = target_apex_m
         solver = self._solver if multipliers is None else self._solver_warm
-        result = solver(
-            x0=np.clip(x0, self._lbx, self._ubx),
-            p=np.append(params, 1.0 if target_apex_m > 0.0 else 0.0),  # [..., heat_weight]
-            lbx=self._lbx,
-            ubx=self._ubx,
-            lbg=lbg,
-            ubg=ubg,
-            **(multipliers or {}),
-        )
-        stats = solver.stats()
-        x_opt = np.asarray(result["x"]).reshape(-1)
-        success = bool(stats.get("success", False))
-        h_max = (
-            float(np.asarray(self._outputs(x_opt, params)[5]).reshape(-1)[0])
-            if success
-            else math.nan
-        )
-        return SolveOutcome(
-            x=x_opt,
-            lam_x=np.asarray(result["lam_x"]).reshape(-1),
-            lam_g=np.asarray(result["lam_g"]).reshape(-1),
-            success=success,
-            status=str(stats.get("return_status", "")),
-            iterations=int(stats.get("iter_count", 0)),
-            h_max_m=h_max,
+        return run_ipopt(
+            solver,
+            x0,
+            params,
+            (self._lbx, self._ubx, lbg, ubg),
+            target_apex_m,
+            lambda x: float(np.asarray(self._outputs(x, params)[5]).reshape(-1)[0]),
             warm=warm,
+            multipliers=multipliers,
         )
 
     def _plan(

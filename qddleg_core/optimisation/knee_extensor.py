@@ -60,6 +60,7 @@ from qddleg_core.optimisation._warm_start import (
     WarmStart,
     limits_grew,
     limits_near,
+    run_ipopt,
 )
 from qddleg_core.plan import JumpPlan
 from qddleg_core.validation import require_finite, require_ordered, require_positive
@@ -884,28 +885,15 @@ class KneeExtensorOptimiser:
         """One IPOPT run from ``x0`` (clipped into the bounds); a target > 0 fixes the apex and
         minimises the Joule-heat proxy instead of maximising the apex."""
         lbg, ubg = self._constraint_bounds(target_apex_m)
-        result = solver(
-            x0=np.clip(x0, self._lbx, self._ubx),
-            p=np.append(params, 1.0 if target_apex_m > 0.0 else 0.0),  # [..., heat_weight]
-            lbx=self._lbx,
-            ubx=self._ubx,
-            lbg=lbg,
-            ubg=ubg,
-            **multipliers,
-        )
-        stats = solver.stats()
-        x_opt = np.asarray(result["x"]).reshape(-1)
-        success = bool(stats.get("success", False))
-        h_max = float(np.asarray(self._h_max(x_opt)).reshape(-1)[0]) if success else math.nan
-        return SolveOutcome(
-            x=x_opt,
-            lam_x=np.asarray(result["lam_x"]).reshape(-1),
-            lam_g=np.asarray(result["lam_g"]).reshape(-1),
-            success=success,
-            status=str(stats.get("return_status", "unknown")),
-            iterations=int(stats.get("iter_count", 0)),
-            h_max_m=h_max,
+        return run_ipopt(
+            solver,
+            x0,
+            params,
+            (self._lbx, self._ubx, lbg, ubg),
+            target_apex_m,
+            lambda x: float(np.asarray(self._h_max(x)).reshape(-1)[0]),
             warm=solver is self._solver_warm_instance,
+            multipliers=multipliers,
         )
 
     def _run_sqp(self, sqp: ReducedSqp, warm: WarmStart, params: np.ndarray) -> SolveOutcome:
