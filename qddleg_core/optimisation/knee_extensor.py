@@ -49,15 +49,18 @@ from qddleg_core import GRAVITY_M_S2, bezier
 from qddleg_core.errors import ConfigError
 from qddleg_core.kinematics import foot_jacobian, knee_extensor_pose
 from qddleg_core.optimisation._plan import plan_from_solution
+from qddleg_core.optimisation._reduced_ipm import ReducedInteriorPoint, ReducedKneeExtensorModel
 from qddleg_core.optimisation._reduced_sqp import ReducedSqp
+from qddleg_core.optimisation._target_apex import solve_target_apex
 from qddleg_core.optimisation._warm_start import (
     MONOTONE_TOLERANCE_M,
+    WARM_IPOPT_OPTIONS,
     WARM_START_LIMIT_RATIO,
-    WARM_START_MAX_ITERATIONS,
     SolveOutcome,
     WarmStart,
     limits_grew,
     limits_near,
+    run_ipopt,
 )
 from qddleg_core.plan import JumpPlan
 from qddleg_core.validation import require_finite, require_ordered, require_positive
@@ -84,7 +87,7 @@ DENSE_TORQUE_POINTS_PER_INTERVAL = 3
 Bezier z and F_z and the knee-extensor geometry); with 3 the worst dense excess at N = 50 drops
 from 0.08 % to below 1e-4 of tau_max (docs/optimiser.md)."""
 
-SOLVERS: tuple[str, ...] = ("ipopt", "fast", "sqp")
+SOLVERS: tuple[str, ...] = ("ipopt", "fast", "sqp", "reduced_ipm")
 """Solver choices, both IPOPT on the same NLP: ``ipopt`` (the default and the reference the
 tests compare against) warm-starts with IPOPT's monotone barrier update, ``fast`` with the
 adaptive one (:data:`FAST_WARM_OPTIONS`). Cold solves are the reference's in both (the adaptive
@@ -94,7 +97,11 @@ thesis grid it needs 6 instead of 9 iterations but only 4-18 % less CPU (9.2 vs 
 vs 9.6 ms median in two runs, docs/optimiser.md). ``sqp`` warm-starts a full-step SQP (exact
 Hessian, daqp QP) on the reduced 6-variable NLP (:mod:`._reduced_sqp`); its cold solves and its
 target-apex solves are the reference IPOPT's, and a failed SQP run falls back to the reference
-IPOPT warm solve (``extras["fallback"]``)."""
+IPOPT warm solve (``extras["fallback"]``). ``reduced_ipm`` warm-starts a primal-dual interior
+point method on the same reduced NLP, evaluated in closed form with numpy
+(:mod:`._reduced_ipm`), with the reference's fallback, cold solves and target solves: it
+reaches the reference's optimum to 1e-6 m over the thesis grid where the SQP did not, at about
+a fifth of the reference's warm cost (docs/optimiser.md)."""
 
 FAST_WARM_OPTIONS: dict[str, Any] = {"ipopt.mu_strategy": "adaptive"}
 """IPOPT options of the ``fast`` warm solve on top of the reference warm ones."""
@@ -250,14 +257,11 @@ class KneeExtensorConfig:
         return cls.from_mapping(data or {})
 
 
-SERVICE_PARAMETERS: tuple[str, ...] = ("model", "leg_description", "target_apex_m")
+SERVICE_PARAMETERS: tuple[str, ...] = ("model", "leg_description", "target_apex_m", "solver")
 """Parameters of the optimiser node in ``config/optimiser.yaml`` that choose the model (and
-its leg) or the solve's goal (``target_apex_m``, an argument of ``solve``) rather than configure
-the NLP; :meth:`KneeExtensorConfig.load` skips them."""
-
-APEX_TOLERANCE_M = 1e-6
-"""A target apex within this of the highest feasible apex is that maximum (m): its plan is the
-maximum-height plan, no target solve (the equality would sit on the edge of the feasible set)."""
+its leg), the solve's goal (``target_apex_m``, an argument of ``solve``) or the solver (an
+argument of the optimiser) rather than configure the NLP; :meth:`KneeExtensorConfig.load`
+skips them."""
 
 
 def validate_target_apex(target_apex_m: Any) -> float:
@@ -283,29 +287,6 @@ def trapezoid_weights(unit_time: np.ndarray) -> np.ndarray:
     weights[:-1] += steps / 2.0
     weights[1:] += steps / 2.0
     return weights
-
-
-def target_infeasible_reason(
-    target_apex_m: float, lowest_apex_m: float, highest_apex_m: float
-) -> str | None:
-    """Why a target apex cannot be planned at these limits, or None if it is in range.
-
-    The range is ``(lowest, highest]``: ``highest`` is the maximum-height plan's apex, ``lowest``
-    the hip height with the leg at its extension limit (a lower apex does not lift the foot off
-    the ground: no jump; see docs/optimiser.md).
-    """
-    if target_apex_m > highest_apex_m + APEX_TOLERANCE_M:
-        return (
-            f"target apex {target_apex_m:.6f} m is above the highest feasible apex "
-            f"{highest_apex_m:.6f} m at these limits"
-        )
-    if target_apex_m <= lowest_apex_m:
-        return (
-            f"target apex {target_apex_m:.6f} m is not above the extended leg's hip height "
-            f"{lowest_apex_m:.6f} m (the foot would not leave the ground); feasible apexes are "
-            f"above that, up to the highest feasible apex {highest_apex_m:.6f} m"
-        )
-    return None
 
 
 def validate_config(config: KneeExtensorConfig) -> None:
@@ -402,8 +383,9 @@ class KneeExtensorOptimiser:
 
     Args:
         config: Validated model, limits and solver settings.
-        solver: ``"ipopt"`` (default, the reference), ``"fast"`` or ``"sqp"`` (experimental:
-            warm solves by an SQP on the reduced 6-variable NLP), see :data:`SOLVERS`.
+        solver: ``"ipopt"`` (default, the reference), ``"fast"``, ``"sqp"`` (experimental:
+            warm solves by an SQP on the reduced 6-variable NLP) or ``"reduced_ipm"`` (warm
+            solves by an interior point on the reduced NLP), see :data:`SOLVERS`.
         dense_torque_bound: Also enforce the knee-torque bound at
             :data:`DENSE_TORQUE_POINTS_PER_INTERVAL` points between every two nodes (off by
             default: it makes solves 3-5 x slower, see ``docs/optimiser.md``).
@@ -418,6 +400,12 @@ class KneeExtensorOptimiser:
         _single_threaded_blas()
         if solver not in SOLVERS:
             raise ConfigError("solver", f"must be one of {SOLVERS}, got {solver!r}")
+        if dense_torque_bound and solver in ("sqp", "reduced_ipm"):
+            raise ConfigError(
+                "solver",
+                f"{solver!r} solves the reduced NLP, which has no dense torque bound; use "
+                "'ipopt' or 'fast' with dense_torque_bound",
+            )
         self.solver = solver
         self.dense_torque_bound = bool(dense_torque_bound)
         self.config = config if config is not None else KneeExtensorConfig()
@@ -570,35 +558,41 @@ class KneeExtensorOptimiser:
             "ipopt.nlp_scaling_method": "gradient-based",
         }
         self._problem, self._common_options = problem, common
-        self._solver_cold, self._solver_warm = self._make_solvers(self.solver)
+        self._solver_cold = self._make_solver(self.solver, warm=False)
+        # reduced_ipm needs the warm IPOPT only as its fallback: built on first use (half of
+        # the build time, which the sweep's parent process pays before it forks).
+        self._solver_warm_instance: Any = (
+            None if self.solver == "reduced_ipm" else self._make_solver(self.solver, warm=True)
+        )
         self._sqp: ReducedSqp | None = ReducedSqp(self) if self.solver == "sqp" else None
-        # The reduced multipliers of the last SQP solution (its full x, lam_x, lam_g).
-        self._sqp_multipliers: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._ipm: ReducedInteriorPoint | None = (
+            ReducedInteriorPoint(ReducedKneeExtensorModel(self))
+            if self.solver == "reduced_ipm"
+            else None
+        )
+        # The reduced multipliers of the last SQP solution (its full x, lam_x, lam_g), or of the
+        # last interior-point solution (its full x, the constraint multipliers, an empty array).
+        self._reduced_multipliers: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._trajectory = ca.Function("trajectory", [x], [z, zd, fz, tau_hip, tau_knee, h_max])
         self._h_max = ca.Function("h_max", [x], [h_max])
         self._joule_heat = ca.Function("joule_heat", [x], [joule_heat])
 
-    def _make_solvers(self, solver: str) -> tuple[Any, Any]:
-        """The cold and warm IPOPT instances of ``solver`` on the built NLP."""
-        cold = dict(self._common_options)
-        warm = dict(cold)
-        warm.update(
-            {
-                "ipopt.warm_start_init_point": "yes",
-                "ipopt.warm_start_bound_push": 1e-9,
-                "ipopt.warm_start_bound_frac": 1e-9,
-                "ipopt.warm_start_slack_bound_frac": 1e-9,
-                "ipopt.warm_start_slack_bound_push": 1e-9,
-                "ipopt.warm_start_mult_bound_push": 1e-9,
-                "ipopt.mu_init": 1e-6,
-            }
-        )
+    @property
+    def _solver_warm(self) -> Any:
+        """The warm IPOPT instance (built on first use for ``reduced_ipm``)."""
+        if self._solver_warm_instance is None:
+            self._solver_warm_instance = self._make_solver(self.solver, warm=True)
+        return self._solver_warm_instance
+
+    def _make_solver(self, solver: str, warm: bool) -> Any:
+        """The cold or warm IPOPT instance of ``solver`` on the built NLP."""
+        options = dict(self._common_options)
+        if not warm:
+            return ca.nlpsol(f"knee_extensor_{solver}_cold", "ipopt", self._problem, options)
+        options.update(WARM_IPOPT_OPTIONS)
         if solver == "fast":
-            warm.update(FAST_WARM_OPTIONS)
-        return (
-            ca.nlpsol(f"knee_extensor_{solver}_cold", "ipopt", self._problem, cold),
-            ca.nlpsol(f"knee_extensor_{solver}_warm", "ipopt", self._problem, warm),
-        )
+            options.update(FAST_WARM_OPTIONS)
+        return ca.nlpsol(f"knee_extensor_{solver}_warm", "ipopt", self._problem, options)
 
     # --- initial guesses -------------------------------------------------------------------
 
@@ -692,7 +686,7 @@ class KneeExtensorOptimiser:
         """Forget the previous solution (the next solve starts cold)."""
         self._previous = None
         self._previous_target = None
-        self._sqp_multipliers = None
+        self._reduced_multipliers = None
 
     def solve(
         self,
@@ -744,8 +738,12 @@ class KneeExtensorOptimiser:
         cold_checked, fallback, start_index = False, False, -1
         if warm is None:
             outcome, iterations, start_index = self._solve_cold(params)
-        elif self._sqp is not None:
-            outcome = self._run_sqp(self._sqp, warm, params)
+        elif self._sqp is not None or self._ipm is not None:
+            if self._sqp is not None:
+                outcome = self._run_sqp(self._sqp, warm, params)
+            else:
+                assert self._ipm is not None
+                outcome = self._run_ipm(self._ipm, warm, params)
             iterations = outcome.iterations
             if not outcome.success:  # the reference IPOPT warm solve (primal start)
                 fallback = True
@@ -757,12 +755,14 @@ class KneeExtensorOptimiser:
             # A failed fast warm solve falls back to the reference IPOPT: the cold check below
             # runs it (cold solves are the reference's).
             fallback = self.solver == "fast" and not outcome.success
-            if outcome.needs_cold_check(warm, limits_grew(warm.limits, (tau, omega))):
-                cold, cold_iterations, cold_index = self._solve_cold(params)
-                iterations += cold_iterations
-                cold_checked = True
-                if cold.at_least_as_good_as(outcome):
-                    outcome, start_index = cold, cold_index
+        if warm is not None and outcome.needs_cold_check(
+            warm, limits_grew(warm.limits, (tau, omega))
+        ):
+            cold, cold_iterations, cold_index = self._solve_cold(params)
+            iterations += cold_iterations
+            cold_checked = True
+            if cold.at_least_as_good_as(outcome):
+                outcome, start_index = cold, cold_index
         elapsed = time.perf_counter() - start
         if outcome.success:  # a failure keeps the previous success, and is never a start
             full = outcome.lam_x.size == self.variable_count  # else the SQP's reduced ones
@@ -792,86 +792,39 @@ class KneeExtensorOptimiser:
     def _solve_target(
         self, tau: float, omega: float, target: float, warm_start: JumpPlan | None
     ) -> JumpPlan:
-        """Jump to ``target`` (m) with the least Joule heat at limits ``tau``, ``omega``.
-
-        The maximum-height solution at exactly these limits is reused if it is the previous
-        solve, else solved (``warm_start`` then starts it, as in :meth:`solve`). A target above
-        its apex (by more than ``APEX_TOLERANCE_M``) or not above the extended leg's hip height
-        gives ``success=False`` with the reason naming the highest feasible apex
-        (``extras["highest_feasible_apex_m"]``, ``extras["target_infeasible"]`` 1). A target
-        within ``APEX_TOLERANCE_M`` of the maximum returns the maximum's plan. Otherwise the
-        target NLP (apex == target, objective the Joule-heat proxy) starts, primal only under
-        the cold barrier settings, from the previous target solution at these limits if there
-        is one, else from the maximum's solution. If that run fails or takes more than
-        ``WARM_START_MAX_ITERATIONS`` (it wandered far), the cold guess is solved too
-        (``cold_checked`` 1) and the success with the lower Joule heat returned (measured at
-        9.7 N m / 37 rad/s: from the maximum 17-23 iterations for most targets, 133-143 or a
-        failure for some; cold 23-41, to the same optimum; docs/optimiser.md).
-        """
-        start = time.perf_counter()
-        iterations = 0
-        previous = self._previous
-        if warm_start is not None or previous is None or previous.limits != (tau, omega):
-            maximum = self.solve(tau, omega, warm_start)
-            iterations += maximum.iterations
-            if not maximum.success:
-                return dataclasses.replace(
-                    maximum,
-                    status=f"maximum-height solve failed: {maximum.status}",
-                    solve_time_s=time.perf_counter() - start,
-                    extras={**maximum.extras, "target_apex_m": target},
-                )
-            previous = self._previous
-        assert previous is not None
-        highest = previous.h_max_m
-        extras = {
-            "target_apex_m": target,
-            "highest_feasible_apex_m": highest,
-            "warm_started": 0.0,
-            "cold_checked": 0.0,
-        }
+        """Jump to ``target`` (m) with the least Joule heat at limits ``tau``, ``omega``: the
+        shared policy :func:`~._target_apex.solve_target_apex` (maximum first, reused at equal
+        limits; infeasible targets fail naming the highest feasible apex). The target runs
+        start, primal only under the cold barrier settings, from the previous target solution
+        at these limits or the maximum's; the reference IPOPT runs them whatever ``solver``
+        (measured at 9.7 N m / 37 rad/s: from the maximum 17-23 iterations for most targets,
+        133-143 or a failure for some; cold 23-41, to the same optimum; docs/optimiser.md)."""
         params = np.array([tau, omega])
-        reason = target_infeasible_reason(target, self.config.max_height_m, highest)
-        if reason is not None or target >= highest - APEX_TOLERANCE_M:
-            return self._plan_from_solution(
-                previous.x,
-                tau,
-                omega,
-                reason is None,
-                reason or "Solve_Succeeded",
-                iterations,
-                time.perf_counter() - start,
-                {**extras, "target_infeasible": float(reason is not None)},
-            )
-        near = self._previous_target
-        if near is None or near.limits != (tau, omega):
-            near = previous
-        outcome = dataclasses.replace(
-            self._run(self._solver_cold, near.x, params, {}, target), warm=True
+
+        def run_target(x0: np.ndarray, warm: bool) -> SolveOutcome:
+            outcome = self._run(self._solver_cold, x0, params, {}, target)
+            return dataclasses.replace(outcome, warm=warm)
+
+        plan, kept = solve_target_apex(
+            target,
+            (tau, omega),
+            fresh_maximum=warm_start is not None,
+            solve_maximum=lambda: self.solve(tau, omega, warm_start),
+            current_maximum=lambda: self._previous,
+            previous_target=self._previous_target,
+            lowest_apex_m=self.config.max_height_m,
+            run_target=run_target,
+            cold_guess=self.initial_guess,
+            joule_heat=self._joule_heat_of,
+            make_plan=lambda x, success, status, iterations, elapsed, extras: (
+                self._plan_from_solution(
+                    x, tau, omega, success, status, iterations, elapsed, extras
+                )
+            ),
         )
-        iterations += outcome.iterations
-        if not outcome.success or outcome.iterations > WARM_START_MAX_ITERATIONS:
-            cold = self._run(self._solver_cold, self.initial_guess(), params, {}, target)
-            iterations += cold.iterations
-            extras["cold_checked"] = 1.0
-            if cold.success and (
-                not outcome.success
-                or self._joule_heat_of(cold.x) <= self._joule_heat_of(outcome.x) + 1e-12
-            ):
-                outcome = dataclasses.replace(cold, warm=False)
-        extras["warm_started"] = float(outcome.success and outcome.warm)
-        if outcome.success:
-            self._previous_target = WarmStart(outcome.x, None, None, (tau, omega), target)
-        return self._plan_from_solution(
-            outcome.x,
-            tau,
-            omega,
-            outcome.success,
-            outcome.status,
-            iterations,
-            time.perf_counter() - start,
-            {**extras, "target_infeasible": 0.0},
-        )
+        if kept is not None:
+            self._previous_target = kept
+        return plan
 
     def _joule_heat_of(self, x: np.ndarray) -> float:
         """The Joule-heat proxy sum_j int tau_j^2 dt of a decision vector (N^2 m^2 s)."""
@@ -932,28 +885,15 @@ class KneeExtensorOptimiser:
         """One IPOPT run from ``x0`` (clipped into the bounds); a target > 0 fixes the apex and
         minimises the Joule-heat proxy instead of maximising the apex."""
         lbg, ubg = self._constraint_bounds(target_apex_m)
-        result = solver(
-            x0=np.clip(x0, self._lbx, self._ubx),
-            p=np.append(params, 1.0 if target_apex_m > 0.0 else 0.0),  # [..., heat_weight]
-            lbx=self._lbx,
-            ubx=self._ubx,
-            lbg=lbg,
-            ubg=ubg,
-            **multipliers,
-        )
-        stats = solver.stats()
-        x_opt = np.asarray(result["x"]).reshape(-1)
-        success = bool(stats.get("success", False))
-        h_max = float(np.asarray(self._h_max(x_opt)).reshape(-1)[0]) if success else math.nan
-        return SolveOutcome(
-            x=x_opt,
-            lam_x=np.asarray(result["lam_x"]).reshape(-1),
-            lam_g=np.asarray(result["lam_g"]).reshape(-1),
-            success=success,
-            status=str(stats.get("return_status", "unknown")),
-            iterations=int(stats.get("iter_count", 0)),
-            h_max_m=h_max,
-            warm=solver is self._solver_warm,
+        return run_ipopt(
+            solver,
+            x0,
+            params,
+            (self._lbx, self._ubx, lbg, ubg),
+            target_apex_m,
+            lambda x: float(np.asarray(self._h_max(x)).reshape(-1)[0]),
+            warm=solver is self._solver_warm_instance,
+            multipliers=multipliers,
         )
 
     def _run_sqp(self, sqp: ReducedSqp, warm: WarmStart, params: np.ndarray) -> SolveOutcome:
@@ -961,8 +901,9 @@ class KneeExtensorOptimiser:
         ``warm`` is its last solution); the outcome's ``x`` is the full decision vector (joints
         by the closed-form inverse kinematics), its multipliers the reduced ones."""
         lam_x = lam_g = None
-        if self._sqp_multipliers is not None and warm.is_solution(self._sqp_multipliers[0]):
-            lam_x, lam_g = self._sqp_multipliers[1], self._sqp_multipliers[2]
+        known = self._reduced_multipliers
+        if known is not None and warm.is_solution(known[0]) and known[1].size == 6:
+            lam_x, lam_g = known[1], known[2]
         result = sqp.solve(sqp.to_scaled(warm.x), params, lam_x, lam_g)
         x = np.zeros(self.variable_count)
         x[:6] = result.y * sqp.scale
@@ -972,11 +913,48 @@ class KneeExtensorOptimiser:
         h_max = math.nan
         if result.success:
             h_max = float(np.asarray(sqp.nodes(result.y)[4]).reshape(-1)[0])
-            self._sqp_multipliers = (x, result.lam_x, result.lam_g)
+            self._reduced_multipliers = (x, result.lam_x, result.lam_g)
         return SolveOutcome(
             x=x,
             lam_x=result.lam_x,
             lam_g=result.lam_g,
+            success=result.success,
+            status=result.status,
+            iterations=result.iterations,
+            h_max_m=h_max,
+            warm=True,
+        )
+
+    def _run_ipm(
+        self, ipm: ReducedInteriorPoint, warm: WarmStart, params: np.ndarray
+    ) -> SolveOutcome:
+        """One interior-point run on the reduced NLP from ``warm`` (with its own multipliers
+        when ``warm`` is its last solution, else ``mu / s``); the outcome's ``x`` is the full
+        decision vector (joints by the closed-form inverse kinematics)."""
+        model = ipm.model
+        multipliers = None
+        known = self._reduced_multipliers
+        if known is not None and warm.is_solution(known[0]) and known[1].size != 6:
+            multipliers = known[1]
+        result = ipm.solve(
+            np.asarray(warm.x[:6], dtype=float) / model.scale,
+            params,
+            multipliers,
+            tolerance=self.config.solver_tolerance,
+        )
+        x = np.array(warm.x, dtype=float)  # a failed run's iterate is not kept
+        h_max = math.nan
+        if result.success:
+            x[:6] = result.y * model.scale
+            q, qd = model.joints(result.y)
+            x[self._q_slice()] = q.reshape(-1)
+            x[self._qd_slice()] = qd.reshape(-1)
+            h_max = float(model.nodes(result.y)[4][0])
+            self._reduced_multipliers = (x, result.multipliers, np.zeros(0))
+        return SolveOutcome(
+            x=x,
+            lam_x=result.multipliers,
+            lam_g=np.zeros(0),
             success=result.success,
             status=result.status,
             iterations=result.iterations,

@@ -278,11 +278,14 @@ class KneeExtensorFactory:
     Attributes:
         config_path: ``optimiser.yaml``-style file; None for :class:`KneeExtensorConfig` defaults.
         overrides: ``(field, value)`` pairs applied on top (e.g. ``(("node_count", 30),)``).
+        solver: The optimiser's ``solver`` (``ipopt``, the reference, or one of
+            ``knee_extensor.SOLVERS``).
     """
 
     config_path: str | None = None
     overrides: tuple[tuple[str, Any], ...] = ()
     name: str = "knee_extensor"
+    solver: str = "ipopt"
 
     def config(self) -> Any:
         """The validated :class:`KneeExtensorConfig`."""
@@ -293,11 +296,18 @@ class KneeExtensorFactory:
         )
         return config.replace(**dict(self.overrides)) if self.overrides else config
 
+    def check_solver(self) -> None:
+        """Raise :class:`ConfigError` if ``solver`` is not one of ``knee_extensor.SOLVERS``."""
+        from qddleg_core.optimisation.knee_extensor import SOLVERS
+
+        if self.solver not in SOLVERS:
+            raise ConfigError("sweep.solver", f"must be one of {SOLVERS}, got {self.solver!r}")
+
     def build(self) -> LimitSolver:
         """A :class:`KneeExtensorOptimiser` (its solve signature is the LimitSolver's)."""
         from qddleg_core.optimisation.knee_extensor import KneeExtensorOptimiser
 
-        return KneeExtensorOptimiser(self.config())
+        return KneeExtensorOptimiser(self.config(), solver=self.solver)
 
 
 class _DetailedBox:
