@@ -204,28 +204,33 @@ def bench_solvers(config: KneeExtensorConfig, repeats: int) -> None:
 
     from qddleg_core.studies import sweep
 
-    variants = (("ipopt", 1), ("reduced_ipm", 1), ("reduced_ipm", 5))
-    walls: dict[tuple[str, int], list[float]] = {variant: [] for variant in variants}
-    surfaces: dict[tuple[str, int], np.ndarray] = {}
-    converged: dict[tuple[str, int], int] = {}
+    # (solver, rows per chain, processes): one chain of all ten rows runs in this process (no
+    # pool to start: on two cores its start-up costs more than the second process gains)
+    variants = (("ipopt", 1, 2), ("reduced_ipm", 1, 2), ("reduced_ipm", 5, 2),
+                ("reduced_ipm", 10, 1))
+    walls: dict[tuple[str, int, int], list[float]] = {variant: [] for variant in variants}
+    surfaces: dict[tuple[str, int, int], np.ndarray] = {}
+    converged: dict[tuple[str, int, int], int] = {}
     for _ in range(repeats):
-        for solver, rows_per_chain in variants:
+        for solver, rows_per_chain, processes in variants:
             sweep._SOLVERS.clear()  # every run pays its own solver build
             started = time.perf_counter()
             result = sweep.run_sweep(
                 sweep.SweepGrid.from_ranges(6.2, 9.7, 10, 23.0, 37.0, 10),
                 factory=sweep.KneeExtensorFactory(solver=solver),
-                workers=2,
+                workers=processes,
                 rows_per_chain=rows_per_chain,
             )
-            walls[(solver, rows_per_chain)].append(time.perf_counter() - started)
-            surfaces[(solver, rows_per_chain)] = result.h_max_matrix()
-            converged[(solver, rows_per_chain)] = result.success_count
+            variant = (solver, rows_per_chain, processes)
+            walls[variant].append(time.perf_counter() - started)
+            surfaces[variant] = result.h_max_matrix()
+            converged[variant] = result.success_count
     for variant in variants:
-        solver, rows_per_chain = variant
+        solver, rows_per_chain, processes = variant
         diff = float(np.max(np.abs(surfaces[variant] - surfaces[variants[0]])))
         print(
-            f"  sweep 10 x 10 {solver:<11} {rows_per_chain} row(s)/chain, 2 processes, build "
+            f"  sweep 10 x 10 {solver:<11} {rows_per_chain:>2} row(s)/chain, {processes} "
+            f"process{'es' if processes > 1 else ''}, build "
             f"included: wall median {np.median(walls[variant]):.2f} s (min "
             f"{min(walls[variant]):.2f}, max {max(walls[variant]):.2f}), converged "
             f"{converged[variant]}/100, max |h_max - ipopt sweep| {diff:.2e} m"

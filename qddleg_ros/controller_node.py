@@ -18,7 +18,8 @@ Topics:
   trajectory answers it),
   ``/qddleg/controller_state`` (std_msgs/String holding a JSON object ``{"phase", "reason",
   "stamp", "plan_loaded", "plan_h_max", "plan_model", "jumps", "standing", "last_refusal",
-  "plan_refusal", "command_mode", "push_start", "bridge"}``; at every transition and at 10 Hz
+  "plan_refusal", "command_mode", "push_start", "bridge", "hops", "hop_apex_last",
+  "hop_strategy", "command_readers"}``; at every transition and at 10 Hz
   of wall time) and ``/diagnostics`` (1 Hz of wall time).
 
 Services: ``/qddleg/jump`` (std_srvs/Trigger: run the plan from standing; refused with the
@@ -618,6 +619,10 @@ class ControllerNode(Node):
             "hops": controller.hops,
             "hop_apex_last": controller.hop_apexes[-1][1] if controller.hop_apexes else None,
             "hop_strategy": controller.config.hop_strategy,
+            # readers matched to the drive commands (the bridge, a recorder, ...): a tool that
+            # records waits for its recorder here before it asks for a jump (a reader that
+            # matches late misses the jump's one trajectory: it is volatile)
+            "command_readers": self._trajectory_pub.get_subscription_count(),
         }
 
     def _log_transitions(self, result: StepResult | None) -> None:

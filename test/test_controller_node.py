@@ -339,6 +339,29 @@ def test_lockstep_answers_each_state_exactly_once(start_node, ros_node):
     assert controller.alive()
 
 
+def test_the_controller_state_counts_the_readers_of_its_drive_commands(start_node, ros_node):
+    """``command_readers`` is the number of readers the drive-command publisher has matched:
+    the probe's, then one more when a second reader (a recorder) joins (qddleg jump waits for
+    its set's readers before it asks for a jump)."""
+    from trajectory_msgs.msg import JointTrajectory
+
+    from qddleg_msgs_py import names, qos
+
+    controller = _controller(start_node)
+    probe = Probe(ros_node, auto=False)
+    assert probe.spin_until(lambda: bool(probe.controller)
+                            and probe.controller[-1].get("command_readers") == 1, 20.0), (
+        probe.controller[-1:], controller.output())
+    second = ros_node.create_subscription(JointTrajectory, names.JOINT_TRAJECTORY_TOPIC,
+                                          lambda msg: None, qos.RECORDER_QOS)
+    assert probe.spin_until(lambda: probe.controller[-1].get("command_readers") == 2, 20.0), (
+        probe.controller[-1:])
+    ros_node.destroy_subscription(second)
+    assert probe.spin_until(lambda: probe.controller[-1].get("command_readers") == 1, 20.0), (
+        probe.controller[-1:])
+    assert controller.alive()
+
+
 def test_bad_parameters_are_refused(start_node, ros_node):
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters

@@ -54,6 +54,7 @@ from qddleg_ros.tools.jump import (
     _count,
     _positive,
     check_output_paths,
+    wait_for_command_readers,
     wait_for_stand,
 )
 
@@ -274,6 +275,7 @@ def run(args: argparse.Namespace, observer: Any = None) -> dict[str, Any]:
             predicted = {"fixed_point_m": plan_apex, "eigenvalue": 0.0, "verdict": "stable",
                          "method": "every hop is the plan's push-off from rest at the stand"}
         wait_for_stand(monitor, processes, args.stand_timeout)
+        wait_for_command_readers(monitor, processes, 30.0)
         if observer is not None:
             observer("standing", processes, summary)
         with monitor.lock:  # flights before the request (a reset stand settling) are no hops

@@ -611,6 +611,26 @@ def wait_for_stand(monitor: Monitor, processes: ProcessSet, timeout_s: float) ->
     raise JumpError(f"the leg did not reach the stand pose within {timeout_s:g} s")
 
 
+COMMAND_READER_NODES = ("sim-bridge", "hardware-bridge", "force-logger")
+"""The set's nodes that read the controller's drive commands (the bridge, the recorder)."""
+
+
+def wait_for_command_readers(monitor: Monitor, processes: ProcessSet, timeout_s: float) -> None:
+    """Wait until the controller's drive-command publisher has matched every reader of the set
+    (its ``command_readers``): a recorder whose reader the controller matched only after the
+    jump's one trajectory went out (volatile) had a bag without it (a loaded fresh-clone run).
+    """
+    expected = sum(1 for spec in processes.specs if spec.subcommand in COMMAND_READER_NODES)
+    seen = monitor.controller_count()
+    monitor.wait(
+        lambda: monitor.controller_count() > seen
+        and int(monitor.last_controller().get("command_readers") or 0) >= expected,
+        timeout_s,
+        f"the controller's drive commands to reach all {expected} readers (bridge, recorder)",
+        processes,
+    )
+
+
 def request_jump(monitor: Monitor, processes: ProcessSet, timeout_s: float) -> str:
     """Call /qddleg/jump; while the answer is "not standing still yet", wait and ask again."""
     from qddleg_msgs_py import names
@@ -676,6 +696,7 @@ def jump_once(
     if refusal:
         raise JumpError(f"the controller refused the plan: {refusal}")
     wait_for_stand(monitor, processes, args.stand_timeout)
+    wait_for_command_readers(monitor, processes, 30.0)
     started = time.monotonic()
     message = request_jump(monitor, processes, args.stand_timeout)
     _progress(f"jump {index + 1}: {message}")
