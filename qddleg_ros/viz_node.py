@@ -317,6 +317,7 @@ class VizNode(Node):
     # --- callbacks ---------------------------------------------------------------------
 
     def _reject(self, topic: str, reason: str) -> None:
+        topic = self.resolve_topic_name(topic)  # as the user sees it: /leg1/joint_states
         self.rejected[topic] = self.rejected.get(topic, 0) + 1
         self.last_rejection = f"{topic}: {reason}"
         self.get_logger().warning(f"ignored a message on {topic}: {reason}",

@@ -45,6 +45,8 @@ from qddleg_core.hopping import ReturnMapFit, fit_return_map, hop_apexes, kicked
 from qddleg_core.leg import config_path, load_leg_description
 from qddleg_ros.tools.bringup import ProcessSet, node_set
 from qddleg_ros.tools.jump import (
+    HIL_DRIVE_CONFIGS,
+    STAND_SETS,
     THESIS_OMEGA_MAX_RAD_S,
     THESIS_TAU_MAX_NM,
     JumpError,
@@ -216,6 +218,8 @@ def run(args: argparse.Namespace, observer: Any = None) -> dict[str, Any]:
         os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 100))
     hop, config = controller_settings(args)
     summary: dict[str, Any] = {
+        "stand": args.stand,
+        "hil_drives": args.hil_drives if args.stand == "hil" else None,
         "strategy": args.strategy,
         "commanded_apex_m": args.apex,
         "hops_commanded": args.hops,
@@ -247,7 +251,10 @@ def run(args: argparse.Namespace, observer: Any = None) -> dict[str, Any]:
     }
     if args.strategy == "optimised":
         extra["optimiser"]["target_apex_m"] = float(args.apex)
-    specs = node_set("sim", LEG, "impedance", args.timing, extra=extra)
+    params_files = ({"hardware-bridge": HIL_DRIVE_CONFIGS[args.hil_drives]}
+                    if args.stand == "hil" else None)
+    specs = node_set(STAND_SETS.get(args.stand, "sim"), LEG, "impedance", args.timing,
+                     extra=extra, params_files=params_files)
     log_path = out / "nodes.log"
     log_path.write_text("")
     summary["nodes_log"] = str(log_path)
@@ -443,6 +450,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the kick's thrust change (N)")
     parser.add_argument("--no-predict", action="store_true",
                         help="skip the shooting (the thrust: --thrust or the energy estimate)")
+    parser.add_argument("--stand", choices=("sim", "hil"), default="sim",
+                        help="sim: the pybullet stand behind the sim bridge; hil: the hardware "
+                        "bridge's device code path (simulated drives, Net F/T, rail encoder) "
+                        "against the same pybullet stand (qddleg bringup hil)")
+    parser.add_argument("--hil-drives", choices=sorted(HIL_DRIVE_CONFIGS), default="mit",
+                        help="the hil stand's drive family (MIT CAN or CiA 402)")
     parser.add_argument("--timing", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--timeout", type=_positive, default=600.0,
                         help="wall time for the hops (s)")
