@@ -16,7 +16,13 @@ from qddleg_core.leg import config_path, load_leg_description
 from qddleg_msgs_py import names
 from qddleg_msgs_py.conversions import diagnostics_from_msg
 from qddleg_ros.tools.bringup import ProcessSet, node_set
-from qddleg_ros.tools.jump import Monitor, request_jump, wait_for_stand
+from qddleg_ros.tools.jump import (
+    Monitor,
+    request_jump,
+    wait_for_command_readers,
+    wait_for_recorder_streams,
+    wait_for_stand,
+)
 
 LEG_PATH = config_path("leg_knee_extensor.yaml")
 
@@ -92,6 +98,10 @@ class Stack:
         self.mon.wait(lambda: bool(self.mon.last_controller().get("plan_loaded")), 30.0,
                       "the plan", self.processes)
         wait_for_stand(self.mon, self.processes, 60.0)
+        # the recorder (if it records) holds states and wrenches, the controller's commands
+        # reach every reader: a jump asked for before could be missing from the bag
+        wait_for_command_readers(self.mon, self.processes, 30.0)
+        wait_for_recorder_streams(self.mon, self.processes, 30.0)
 
     def jump(self) -> float:
         """Start a jump; returns its push-off start on the bridge's clock."""

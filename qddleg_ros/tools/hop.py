@@ -57,6 +57,7 @@ from qddleg_ros.tools.jump import (
     _positive,
     check_output_paths,
     wait_for_command_readers,
+    wait_for_recorder_streams,
     wait_for_stand,
 )
 
@@ -283,6 +284,7 @@ def run(args: argparse.Namespace, observer: Any = None) -> dict[str, Any]:
                          "method": "every hop is the plan's push-off from rest at the stand"}
         wait_for_stand(monitor, processes, args.stand_timeout)
         wait_for_command_readers(monitor, processes, 30.0)
+        wait_for_recorder_streams(monitor, processes, 30.0)
         if observer is not None:
             observer("standing", processes, summary)
         with monitor.lock:  # flights before the request (a reset stand settling) are no hops

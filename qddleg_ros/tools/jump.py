@@ -109,6 +109,8 @@ class Monitor:
         self.plan: JumpPlan | None = None
         self._plans: Any = None  # PlanPairing, made on the first plan message
         self.bridge_status: dict[str, str] = {}
+        self.recorder_status: dict[str, str] = {}
+        self.recorder_status_count = 0
         self.scheduled: list[SetpointTrajectory] = []
         # raw bytes read with the CDR readers and the EventsExecutor: the monitor must keep up
         # with 2 kHz of streams on a loaded machine (message objects cost it a core's third)
@@ -228,6 +230,10 @@ class Monitor:
             if status.name.endswith(": commands") and "bridge" in status.name:
                 with self.lock:
                     self.bridge_status = {kv.key: kv.value for kv in status.values}
+            elif status.name == RECORDER_STATUS_NAME:
+                with self.lock:
+                    self.recorder_status = {kv.key: kv.value for kv in status.values}
+                    self.recorder_status_count += 1
 
     def bridge_commands(self) -> dict[str, str]:
         """The newest ``commands`` diagnostics of the bridge (lateness, controller gaps)."""
@@ -631,6 +637,44 @@ def wait_for_command_readers(monitor: Monitor, processes: ProcessSet, timeout_s:
     )
 
 
+RECORDER_STATUS_NAME = "qddleg force_logger: recorder"
+"""The force logger's recorder diagnostics (``written_per_topic``: messages written so far)."""
+RECORDED_STREAMS = ("joint_states", "qddleg/wrench")
+"""The streams a recording must hold before a jump is asked for (by their names' ends)."""
+
+
+def wait_for_recorder_streams(monitor: Monitor, processes: ProcessSet, timeout_s: float) -> None:
+    """With a force logger in the set that records: wait until its diagnostics show joint states
+    and wrenches written (a logger whose readers matched the bridge's writers only late, under
+    load, had a bag of the jump without a single state). Returns at once without a logger, or
+    when the logger is not recording."""
+    if not any(spec.subcommand == "force-logger" for spec in processes.specs):
+        return
+
+    def written(status: dict[str, str]) -> dict[str, int]:
+        counts: dict[str, int] = {}
+        for item in status.get("written_per_topic", "").split(","):
+            topic, _, count = item.rpartition(":")
+            if topic and count.isdigit():
+                counts[topic] = int(count)
+        return counts
+
+    def ready() -> bool:
+        with monitor.lock:
+            status, fresh = dict(monitor.recorder_status), monitor.recorder_status_count > seen
+        if not fresh:
+            return False
+        if status.get("recording") != "True":
+            return True  # nothing recorded: nothing to wait for
+        counts = written(status)
+        return all(any(topic.endswith(stream) and count > 0 for topic, count in counts.items())
+                   for stream in RECORDED_STREAMS)
+
+    with monitor.lock:
+        seen = monitor.recorder_status_count
+    monitor.wait(ready, timeout_s, "the recorder to write joint states and wrenches", processes)
+
+
 def request_jump(monitor: Monitor, processes: ProcessSet, timeout_s: float) -> str:
     """Call /qddleg/jump; while the answer is "not standing still yet", wait and ask again."""
     from qddleg_msgs_py import names
@@ -697,6 +741,7 @@ def jump_once(
         raise JumpError(f"the controller refused the plan: {refusal}")
     wait_for_stand(monitor, processes, args.stand_timeout)
     wait_for_command_readers(monitor, processes, 30.0)
+    wait_for_recorder_streams(monitor, processes, 30.0)
     started = time.monotonic()
     message = request_jump(monitor, processes, args.stand_timeout)
     _progress(f"jump {index + 1}: {message}")
