@@ -59,6 +59,7 @@ from qddleg_ros.tools.jump import (
     wait_for_command_readers,
     wait_for_recorder_streams,
     wait_for_stand,
+    write_summary,
 )
 
 LEG = "leg_knee_extensor.yaml"
@@ -484,13 +485,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     summary = _clean(summary)
     print_table(summary)
-    if args.json:
-        try:
-            Path(args.json).write_text(json.dumps(summary, indent=2))
-        except OSError as error:
-            print(f"qddleg hop: cannot write {args.json}: {error}", file=sys.stderr)
-            return 2
-        print(f"summary: {args.json}")
+    if not write_summary("qddleg hop", summary, args.json):
+        return 2
     if not (summary["within_5_percent_from_hop_3"] and summary["lands_and_stands"]):
         print("qddleg hop: missed the 5 % target from hop 3 on, or did not stand again",
               file=sys.stderr)

@@ -535,6 +535,20 @@ def _gap(achieved: float, predicted: float) -> float:
     return (achieved - predicted) / predicted if predicted else math.nan
 
 
+def write_summary(program: str, summary: dict[str, Any], json_path: str | None) -> bool:
+    """Write ``summary`` as JSON to ``json_path`` (if given) and say where; False, with the
+    reason on stderr, when it cannot be written (the tools then exit 2)."""
+    if not json_path:
+        return True
+    try:
+        Path(json_path).write_text(json.dumps(summary, indent=2))
+    except OSError as error:
+        print(f"{program}: cannot write {json_path}: {error}", file=sys.stderr)
+        return False
+    print(f"summary: {json_path}")
+    return True
+
+
 def check_output_paths(out: Path, json_path: str | None) -> str | None:
     """Why the output folder or the summary file cannot be written (None if they can).
 
@@ -1071,13 +1085,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     summary = _clean(summary)
     print_table(summary)
-    if args.json:
-        try:
-            Path(args.json).write_text(json.dumps(summary, indent=2))
-        except OSError as error:
-            print(f"qddleg jump: cannot write {args.json}: {error}", file=sys.stderr)
-            return 2
-        print(f"summary: {args.json}")
+    if not write_summary("qddleg jump", summary, args.json):
+        return 2
     if args.stand in KNEE_EXTENSOR_PLANS and not (
         summary["within_10_percent"] and summary["lands_and_stands"]
     ):
