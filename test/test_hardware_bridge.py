@@ -40,6 +40,20 @@ def run(backend, setpoint: ActuatorSetpoint, duration_s: float) -> None:
         time.sleep(0.001)
 
 
+def run_until(backend, setpoint: ActuatorSetpoint, done, timeout_s: float) -> bool:
+    """Cycle at about 1 kHz until ``done()`` (checked every 10 cycles) or ``timeout_s``: a loaded
+    host cycles less often and the held leg takes longer to settle."""
+    deadline = time.monotonic() + timeout_s
+    cycles = 0
+    while time.monotonic() < deadline:
+        backend.advance(0.001, setpoint)
+        time.sleep(0.001)
+        cycles += 1
+        if cycles % 10 == 0 and done():
+            return True
+    return bool(done())
+
+
 def status(backend, suffix: str) -> HealthStatus:
     return next(s for s in backend.health() if s.name.endswith(suffix))
 
@@ -322,16 +336,20 @@ def test_backend_with_cia402_drives_holds_a_pose_and_trips_on_emcy(rig) -> None:
     """drive_families cia402: simulated CiA 402 drives behind the same backend; the DriveLaw's
     torque goes out as target torque; an EMCY trips damping then quick stop; reset enables."""
     backend, _ = rig(drive_families=["cia402", "cia402"], netft_enabled=False,
-                     sim_cia402_fault_after_s=[0.0, 1.0])
+                     sim_cia402_fault_after_s=[0.0, 2.0])
     q_stand = np.array(standing_pose(LEG))
     target = q_stand + np.array([0.08, -0.06])
     hold = ActuatorSetpoint(target, np.zeros(2), np.array([30.0, 30.0]), np.array([0.8, 0.8]),
                             np.zeros(2))
-    run(backend, hold, 0.6)
+    # held within 1 cm and slow (settled, not passing through) well before the knee's fault
+    settled = run_until(backend, hold, lambda: np.max(np.abs(
+        backend.read()[0].position[1:] - target)) < 0.01 and np.max(np.abs(
+            backend.read()[0].velocity[1:])) < 0.05, 1.8)
     state, _ = backend.read()
-    assert state.position[1:] == pytest.approx(target, abs=0.01)
-    assert status(backend, "motors").level != HealthStatus.ERROR
-    run(backend, hold, 0.6)  # the knee drive faults 1 s after its first SYNC
+    assert settled, (state.position[1:], target, state.velocity[1:])
+    assert status(backend, "motors").level != HealthStatus.ERROR, status(backend, "motors")
+    # the knee drive faults 2 s after its first SYNC
+    run_until(backend, hold, lambda: status(backend, "motors").level == HealthStatus.ERROR, 4.0)
     motors = status(backend, "motors")
     assert motors.level == HealthStatus.ERROR and "EMCY" in motors.message, motors.message
     backend.reset()
