@@ -17,6 +17,7 @@ from stack import Stack, wait_gone
 
 from qddleg_core.recording import recover_bag
 from qddleg_msgs_py import names
+from qddleg_ros.tools.jump import wait_for_stand
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -71,6 +72,11 @@ def test_every_node_killed_during_a_jump_leaves_a_safe_stack(tmp_path, timing):
         stack.processes.restart("optimiser")
         reply = stack.call(names.OPTIMISE_SERVICE, timeout_s=60.0, resend_s=2.0)
         assert reply.success, reply.message
+        # On the wall clock the restarted optimiser's start-up and cold solve (imports, NLP
+        # build, three IPOPT starts) share the 2 cores with the stack: a controller starved past
+        # its 0.25 s bridge-lost watchdog damps, safely, and is enabled again here (seen once in
+        # a loaded fresh-clone run; the kill itself left the leg standing, asserted above).
+        wait_for_stand(stack.mon, stack.processes, 60.0)
 
         # --- the controller, in the push-off: the bridge ends in damping / zero torque -------
         push = stack.jump()
@@ -81,7 +87,6 @@ def test_every_node_killed_during_a_jump_leaves_a_safe_stack(tmp_path, timing):
         assert int(status["stale"]) >= 1
         stack.processes.restart("controller")
         # the restarted controller enables once the leg is on the ground and slow, and stands
-        from qddleg_ros.tools.jump import wait_for_stand
 
         wait_for_stand(stack.mon, stack.processes, 60.0)
         # ... and takes the optimiser's latched plan again
