@@ -39,7 +39,8 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _node_pids(bringup: subprocess.Popen[bytes]) -> dict[str, int]:
+def _node_pids(bringup: subprocess.Popen[bytes],
+               nodes: tuple[str, ...] = NODES) -> dict[str, int]:
     """The node processes under a bringup process, by subcommand."""
     pids: dict[str, int] = {}
     for entry in Path("/proc").iterdir():
@@ -54,10 +55,19 @@ def _node_pids(bringup: subprocess.Popen[bytes]) -> dict[str, int]:
         if ppid != bringup.pid:
             continue
         words = [w.decode(errors="replace") for w in cmdline]
-        for node in NODES:
+        for node in nodes:
             if node in words:
                 pids[node] = int(entry.name)
     return pids
+
+
+def _stop_bringup(bringup: subprocess.Popen[bytes]) -> None:
+    """SIGINT to the bringup's process group, SIGKILL after 30 s."""
+    os.killpg(bringup.pid, signal.SIGINT)
+    try:
+        bringup.wait(30)
+    except subprocess.TimeoutExpired:
+        os.killpg(bringup.pid, signal.SIGKILL)
 
 
 def _caller(python: str, env: dict[str, str], stop: threading.Event, period_s: float) -> None:
@@ -102,11 +112,7 @@ def measure(repo: Path, seconds: float, jumping: bool, out: Path) -> dict[str, f
         stop.set()
         if caller is not None:
             caller.join(timeout=60)
-        os.killpg(bringup.pid, signal.SIGINT)
-        try:
-            bringup.wait(30)
-        except subprocess.TimeoutExpired:
-            os.killpg(bringup.pid, signal.SIGKILL)
+        _stop_bringup(bringup)
 
 
 def main(argv: list[str] | None = None) -> None:

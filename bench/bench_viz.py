@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import os
 import random
-import signal
 import socket
 import statistics
 import subprocess
@@ -37,7 +36,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "bench"))
 sys.path.insert(0, str(REPO / "test"))
 
-from bench_cpu import _caller, _cpu_s  # noqa: E402
+from bench_cpu import _caller, _cpu_s, _node_pids, _stop_bringup  # noqa: E402
 
 NODES = ("optimiser", "sim-bridge", "controller", "force-logger", "viz")
 CLIENT_TOPICS = ["/joint_states", "/qddleg/wrench", "/tf", "/qddleg/viz/ground_force",
@@ -51,24 +50,6 @@ def _free_port() -> int:
         sock.bind(("127.0.0.1", 0))
         return int(sock.getsockname()[1])
 
-
-def _node_pids(bringup: subprocess.Popen[bytes]) -> dict[str, int]:
-    pids: dict[str, int] = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            words = [w.decode(errors="replace")
-                     for w in (entry / "cmdline").read_bytes().split(b"\0")]
-        except OSError:
-            continue
-        if ppid != bringup.pid:
-            continue
-        for node in NODES:
-            if node in words:
-                pids[node] = int(entry.name)
-    return pids
 
 
 def measure(seconds: float, viz: bool, client: bool, out: Path,
@@ -97,7 +78,7 @@ def measure(seconds: float, viz: bool, client: bool, out: Path,
         if watcher is not None:
             watcher.__enter__()
         time.sleep(12.0)
-        pids = _node_pids(bringup)
+        pids = _node_pids(bringup, NODES)
         caller = threading.Thread(target=_caller, args=(python, env, stop, 4.0), daemon=True)
         caller.start()
         time.sleep(2.0)
@@ -116,11 +97,7 @@ def measure(seconds: float, viz: bool, client: bool, out: Path,
             watcher.__exit__()
         if caller is not None:
             caller.join(timeout=60)
-        os.killpg(bringup.pid, signal.SIGINT)
-        try:
-            bringup.wait(30)
-        except subprocess.TimeoutExpired:
-            os.killpg(bringup.pid, signal.SIGKILL)
+        _stop_bringup(bringup)
 
 
 def main(argv: list[str] | None = None) -> None:
