@@ -17,6 +17,7 @@ from qddleg_msgs_py import names
 from qddleg_msgs_py.conversions import diagnostics_from_msg
 from qddleg_ros.tools.bringup import ProcessSet, node_set
 from qddleg_ros.tools.jump import (
+    JumpError,
     Monitor,
     request_jump,
     wait_for_command_readers,
@@ -86,7 +87,29 @@ class Stack:
         return self.processes.processes[name].pid
 
     def call(self, service: str, **kwargs: Any) -> Any:
-        return self.mon.call(service, **kwargs)
+        """``Monitor.call``; a call that fails carries the nodes' log (why did it not answer?)."""
+        kwargs.setdefault("processes", self.processes)
+        try:
+            return self.mon.call(service, **kwargs)
+        except JumpError as error:
+            raise JumpError(f"{error}\n--- nodes.log (tail) ---\n{self.log()}") from error
+
+    def restart(self, name: str, ready_text: str, timeout_s: float = 120.0) -> None:
+        """Start the killed node ``name`` again and wait until it logs ``ready_text``.
+
+        A SIGKILLed server's endpoints outlive it in discovery for a while: a client's
+        ``wait_for_service`` then returns at once, and its request is not for the new node.
+        Waiting for the new node's own ready line separates its start-up (imports, NLP build:
+        seconds on a loaded machine) from its answer."""
+        with self.processes._lock:
+            start = len(self.processes.lines)
+        self.processes.restart(name)
+        prefix = f"[{name}"
+        self.mon.wait(
+            lambda: any(line.startswith(prefix) and ready_text in line
+                        for line in self.processes.lines[start:]),
+            timeout_s, f"the restarted {name} to log {ready_text!r}", self.processes,
+        )
 
     def prepare(self) -> None:
         """Optimise (the plan reaches the controller) and stand."""

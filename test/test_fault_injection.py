@@ -69,7 +69,7 @@ def test_every_node_killed_during_a_jump_leaves_a_safe_stack(tmp_path, timing):
         stack.wait_for_stamp(push + 0.01)
         stack.processes.kill("optimiser")
         assert stack.wait_phase(("stand", "damping"))["phase"] == "stand", stack.log()
-        stack.processes.restart("optimiser")
+        stack.restart("optimiser", "optimiser ready")
         reply = stack.call(names.OPTIMISE_SERVICE, timeout_s=60.0, resend_s=2.0)
         assert reply.success, reply.message
         # On the wall clock the restarted optimiser's start-up and cold solve (imports, NLP

@@ -253,6 +253,40 @@ def test_bringup_starts_a_node_anew_that_exited_deaf(tmp_path, monkeypatch):
         processes.stop()
 
 
+def test_bringup_starts_a_deaf_node_anew_while_nobody_polls(tmp_path, monkeypatch):
+    """The respawn does not wait for a poll of exited(): a tool blocked in a service call on
+    the deaf node (which the CI once ran into for 60 s) gets the new node meanwhile."""
+    import sys
+
+    from qddleg_ros.node_support import MIDDLEWARE_DEAF_EXIT_CODE
+    from qddleg_ros.tools import bringup
+
+    marker = tmp_path / "starts"
+    script = (
+        "import pathlib, sys, time\n"
+        f"p = pathlib.Path({str(marker)!r}); n = len(p.read_text()) if p.exists() else 0\n"
+        "p.write_text('x' * (n + 1))\n"
+        f"sys.exit({MIDDLEWARE_DEAF_EXIT_CODE}) if n < 2 else time.sleep(30)\n"
+    )
+    monkeypatch.setattr(bringup.NodeSpec, "argv", lambda self: [sys.executable, "-c", script])
+    processes = bringup.ProcessSet([bringup.NodeSpec("optimiser", "optimiser", None)],
+                                   echo=None)
+    processes.start()
+    try:
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline and not (
+            marker.exists() and marker.read_text() == "xxx"
+        ):
+            time.sleep(0.05)  # no call of processes.exited() here
+        assert marker.exists() and marker.read_text() == "xxx"  # started three times
+        assert processes.respawns == {"optimiser": 2}
+        assert processes.processes["optimiser"].poll() is None  # the third one runs
+        assert processes.exited() == {}
+    finally:
+        processes.stop()
+    assert processes.respawns == {"optimiser": 2}  # the stop's own exit is not respawned
+
+
 def test_the_teardown_puts_every_thread_back_to_normal_scheduling():
     import os
     import threading

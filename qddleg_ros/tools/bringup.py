@@ -222,6 +222,8 @@ class ProcessSet:
         self.lines: list[str] = []
         self.all_pids: list[int] = []
         self.killed: set[str] = set()
+        self._launch_lock = threading.RLock()  # pump threads respawn deaf nodes
+        self._stopping = False
         self.respawns: dict[str, int] = {}
         """Every process started, restarts included (all must be gone after :meth:`stop`)."""
 
@@ -248,7 +250,8 @@ class ProcessSet:
         self.processes[spec.name] = process
         self.all_pids.append(process.pid)
         thread = threading.Thread(
-            target=self._pump, args=(f"[{spec.name:<{width}}] ", process), daemon=True
+            target=self._pump, args=(f"[{spec.name:<{width}}] ", process, spec.name),
+            daemon=True,
         )
         thread.start()
         self._threads.append(thread)
@@ -271,20 +274,30 @@ class ProcessSet:
         process = self.processes[name]
         if process.poll() is None:
             raise RuntimeError(f"{name} is still running")
-        self.killed.discard(name)
-        self._launch(next(spec for spec in self.specs if spec.name == name))
+        with self._launch_lock:
+            self.killed.discard(name)
+            self._launch(next(spec for spec in self.specs if spec.name == name))
 
-    def _pump(self, prefix: str, process: subprocess.Popen[bytes]) -> None:
+    def _pump(self, prefix: str, process: subprocess.Popen[bytes], name: str) -> None:
         assert process.stdout is not None
         for raw in iter(process.stdout.readline, b""):
-            line = prefix + raw.decode(errors="replace").rstrip()
-            with self._lock:
-                self.lines.append(line)
-                if self.echo is not None:
-                    self.echo(line)
-                if self._log is not None:
-                    self._log.write(line + "\n")
-                    self._log.flush()
+            self._emit(prefix + raw.decode(errors="replace").rstrip())
+        # The node's output ended: it exited. A deaf node is started anew here, at once, not
+        # only when someone polls exited() (a client waiting on its service does not).
+        try:
+            process.wait(5.0)
+        except subprocess.TimeoutExpired:
+            return
+        self._respawn_if_deaf(name, process)
+
+    def _emit(self, line: str) -> None:
+        with self._lock:
+            self.lines.append(line)
+            if self.echo is not None:
+                self.echo(line)
+            if self._log is not None:
+                self._log.write(line + "\n")
+                self._log.flush()
 
     MAX_DEAF_RESPAWNS = 5
     """A node that exits with ``MIDDLEWARE_DEAF_EXIT_CODE`` (its middleware port was orphaned:
@@ -292,19 +305,19 @@ class ProcessSet:
 
     def _respawn_deaf(self) -> None:
         for name, process in list(self.processes.items()):
-            if (process.poll() == MIDDLEWARE_DEAF_EXIT_CODE and name not in self.killed
-                    and self.respawns.get(name, 0) < self.MAX_DEAF_RESPAWNS):
-                self.respawns[name] = self.respawns.get(name, 0) + 1
-                line = (f"[bringup] {name} exited {MIDDLEWARE_DEAF_EXIT_CODE} (its middleware "
-                        f"port was orphaned): started anew ({self.respawns[name]})")
-                with self._lock:
-                    self.lines.append(line)
-                    if self.echo is not None:
-                        self.echo(line)
-                    if self._log is not None:
-                        self._log.write(line + "\n")
-                        self._log.flush()
-                self._launch(next(spec for spec in self.specs if spec.name == name))
+            self._respawn_if_deaf(name, process)
+
+    def _respawn_if_deaf(self, name: str, process: subprocess.Popen[bytes]) -> None:
+        """Start ``name`` anew if ``process`` is its current process and exited deaf."""
+        with self._launch_lock:
+            if (self.processes.get(name) is not process or self._stopping
+                    or process.poll() != MIDDLEWARE_DEAF_EXIT_CODE or name in self.killed
+                    or self.respawns.get(name, 0) >= self.MAX_DEAF_RESPAWNS):
+                return
+            self.respawns[name] = self.respawns.get(name, 0) + 1
+            self._emit(f"[bringup] {name} exited {MIDDLEWARE_DEAF_EXIT_CODE} (its middleware "
+                       f"port was orphaned): started anew ({self.respawns[name]})")
+            self._launch(next(spec for spec in self.specs if spec.name == name))
 
     def exited(self) -> dict[str, int]:
         """Nodes that have exited unexpectedly (not by :meth:`kill`), with their return codes.
@@ -339,6 +352,8 @@ class ProcessSet:
 
     def stop(self) -> dict[str, int]:
         """SIGINT, then SIGTERM, then SIGKILL every node's group; returns the exit codes."""
+        with self._launch_lock:
+            self._stopping = True
         for sig in (signal.SIGINT, signal.SIGTERM):
             self.signal_all(sig)
             if self._wait_all(self.stop_timeout_s):
@@ -352,7 +367,7 @@ class ProcessSet:
                 os.killpg(process.pid, signal.SIGKILL)
             except (ProcessLookupError, PermissionError):
                 pass
-        for thread in self._threads:
+        for thread in list(self._threads):
             thread.join(timeout=2.0)
         if self._log is not None:
             self._log.close()

@@ -185,7 +185,8 @@ def _optimised_plan(monitor: Monitor, processes: ProcessSet, stand_timeout_s: fl
     wait_for_stand(monitor, processes, stand_timeout_s)
     with monitor.lock:
         monitor.plan = None
-    reply = monitor.call(names.OPTIMISE_SERVICE, timeout_s=120.0, resend_s=10.0)
+    reply = monitor.call(names.OPTIMISE_SERVICE, timeout_s=120.0, resend_s=10.0,
+                         processes=processes)
     if not reply.success:
         raise JumpError(f"optimisation failed: {reply.message}")
     planned = json.loads(reply.message)
@@ -270,15 +271,16 @@ def run(args: argparse.Namespace, observer: Any = None) -> dict[str, Any]:
         monitor = Monitor()
         from qddleg_msgs_py import names
 
-        started = monitor.call(names.RECORD_START_SERVICE, timeout_s=60.0)
+        started = monitor.call(names.RECORD_START_SERVICE, timeout_s=60.0, processes=processes)
         if started.success:
             bag = started.message
         else:
             print(f"qddleg hop: recording not started: {started.message}", file=sys.stderr)
         monitor.wait(lambda: bool(monitor.last_controller()), 60.0, "the controller", processes)
         if args.timing == "realtime":
-            monitor.call(names.RESET_SERVICE, timeout_s=30.0)
-            monitor.call(names.ENABLE_SERVICE, kind="setbool", data=True, timeout_s=10.0)
+            monitor.call(names.RESET_SERVICE, timeout_s=30.0, processes=processes)
+            monitor.call(names.ENABLE_SERVICE, kind="setbool", data=True, timeout_s=10.0,
+                         processes=processes)
         if args.strategy == "optimised":
             plan_apex = _optimised_plan(monitor, processes, args.stand_timeout)
             predicted = {"fixed_point_m": plan_apex, "eigenvalue": 0.0, "verdict": "stable",
@@ -291,7 +293,7 @@ def run(args: argparse.Namespace, observer: Any = None) -> dict[str, Any]:
         with monitor.lock:  # flights before the request (a reset stand settling) are no hops
             hop_from_s = monitor.states[-1][0] if monitor.states else -math.inf
         summary["hop_request_stamp_s"] = hop_from_s
-        reply = monitor.call(names.HOP_SERVICE, resend_s=5.0)
+        reply = monitor.call(names.HOP_SERVICE, resend_s=5.0, processes=processes)
         if not reply.success:
             raise JumpError(f"hop refused: {reply.message}")
         _progress(reply.message)
@@ -326,7 +328,7 @@ def run(args: argparse.Namespace, observer: Any = None) -> dict[str, Any]:
         if observer is not None:
             observer("hopped", processes, summary)
         if bag:
-            stopped = monitor.call(names.RECORD_STOP_SERVICE, timeout_s=30.0)
+            stopped = monitor.call(names.RECORD_STOP_SERVICE, timeout_s=30.0, processes=processes)
             summary["bag_close"] = stopped.message
         data = _arrays(monitor)
         summary["monitor_samples"] = {"joint_states": len(data["t"]),

@@ -256,19 +256,30 @@ class Monitor:
         data: bool = True,
         timeout_s: float = 60.0,
         resend_s: float | None = None,
+        processes: ProcessSet | None = None,
     ) -> Any:
         """Call a Trigger or SetBool service; returns the response.
 
         With ``resend_s`` an idempotent request is sent again while unanswered that long: a
-        request sent while a restarted server's discovery was stale is lost, not queued.
+        request sent while a restarted server's discovery was stale is lost, not queued. With
+        ``processes`` (the nodes this tool started) the wait ends at once when one of them
+        exited, and keeps polling them, so a deaf node is started anew meanwhile.
         """
         from std_srvs.srv import SetBool, Trigger
+
+        def check_processes(what: str) -> None:
+            exited = processes.exited() if processes is not None else {}
+            if exited:
+                raise JumpError(f"node(s) exited while waiting for {service} to {what}: {exited}")
 
         srv = Trigger if kind == "trigger" else SetBool
         client = self.node.create_client(srv, service)
         try:
-            if not client.wait_for_service(timeout_sec=timeout_s):
-                raise JumpError(f"service {service} did not appear within {timeout_s} s")
+            deadline = time.monotonic() + timeout_s
+            while not client.wait_for_service(timeout_sec=0.25):
+                check_processes("appear")
+                if time.monotonic() > deadline:
+                    raise JumpError(f"service {service} did not appear within {timeout_s} s")
             request = srv.Request()
             if kind != "trigger":
                 request.data = data
@@ -277,6 +288,7 @@ class Monitor:
             deadline = sent + timeout_s
             while not any(future.done() for future in futures):
                 now = time.monotonic()
+                check_processes("answer")
                 if now > deadline:
                     raise JumpError(f"service {service} did not answer within {timeout_s} s")
                 if resend_s is not None and now - sent > resend_s:
@@ -614,6 +626,7 @@ def wait_for_stand(monitor: Monitor, processes: ProcessSet, timeout_s: float) ->
                 reply = monitor.call(
                     names.ENABLE_SERVICE, kind="setbool", data=True,
                     timeout_s=max(1.0, min(10.0, deadline - time.monotonic())), resend_s=2.0,
+                    processes=processes,
                 )
                 note = f"enable: {reply.message}"
             except JumpError as error:
@@ -695,7 +708,7 @@ def request_jump(monitor: Monitor, processes: ProcessSet, timeout_s: float) -> s
 
     deadline = time.monotonic() + timeout_s
     while True:
-        reply = monitor.call(names.JUMP_SERVICE, resend_s=5.0)
+        reply = monitor.call(names.JUMP_SERVICE, resend_s=5.0, processes=processes)
         if reply.success:
             return str(reply.message)
         if "not standing" not in reply.message or time.monotonic() > deadline:
@@ -727,7 +740,8 @@ def jump_once(
     jumps_before = int(monitor.last_controller().get("jumps", 0))
     with monitor.lock:
         monitor.plan = None
-    reply = monitor.call(names.OPTIMISE_SERVICE, timeout_s=120.0, resend_s=10.0)
+    reply = monitor.call(names.OPTIMISE_SERVICE, timeout_s=120.0, resend_s=10.0,
+                         processes=processes)
     if not reply.success:
         raise JumpError(f"optimisation failed: {reply.message}")
     planned = json.loads(reply.message)
@@ -838,7 +852,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         monitor = Monitor(args.namespace)
         from qddleg_msgs_py import names
 
-        started = monitor.call(names.RECORD_START_SERVICE, timeout_s=60.0)
+        started = monitor.call(names.RECORD_START_SERVICE, timeout_s=60.0, processes=processes)
         if started.success:
             bag = started.message
         else:
@@ -848,12 +862,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             # A realtime bridge simulates from its start, before the controller runs: the leg
             # may have collapsed. Put it back (zero torque) and enable at once: the controller
             # moves to the stand pose from there (wait_for_stand retries if refused).
-            monitor.call(names.RESET_SERVICE, timeout_s=30.0)
-            monitor.call(names.ENABLE_SERVICE, kind="setbool", data=True, timeout_s=10.0)
+            monitor.call(names.RESET_SERVICE, timeout_s=30.0, processes=processes)
+            monitor.call(names.ENABLE_SERVICE, kind="setbool", data=True, timeout_s=10.0,
+                         processes=processes)
         for index in range(args.jumps):
             runs.append(jump_once(monitor, processes, args, index))
         if bag:
-            stopped = monitor.call(names.RECORD_STOP_SERVICE, timeout_s=30.0)
+            stopped = monitor.call(names.RECORD_STOP_SERVICE, timeout_s=30.0, processes=processes)
             summary["bag_close"] = stopped.message
         data = _arrays(monitor)
         plan = monitor.plan
