@@ -7,8 +7,9 @@ Side by side, on the same NLP (N = 50 unless --nodes):
   (``solver="sqp"``) and the reduced-NLP interior point (``solver="reduced_ipm"``), warm along
   the serpentine grid and cold at every point (three deterministic starts each), interleaved
   point by point and repeated (``--repeats``) so all see the same machine load; CPU and wall
-  medians / p95; the largest |h_max(solver) - h_max(ipopt)|; the detailed leg warm, reference
-  and ``fast``, interleaved along a row of the grid; the 10 x 10 sweep (``run_sweep``, 2
+  medians / p95; the largest |h_max(solver) - h_max(ipopt)|; the detailed leg warm, reference,
+  ``fast`` and ``reduced_ipm``, interleaved over the whole grid (a chain per torque row from a
+  cold start), with their largest differences; the 10 x 10 sweep (``run_sweep``, 2
   processes, build included) with the reference (one chain per row, the default) and with
   ``reduced_ipm`` (one chain per row, and 5 rows per chain), and its largest difference;
 * ``built-once warm``: one KneeExtensorOptimiser, each solve warm-started from the previous
@@ -175,32 +176,42 @@ def bench_solvers(config: KneeExtensorConfig, repeats: int) -> None:
     from qddleg_core.leg import load_leg_description
     from qddleg_core.optimisation.detailed_leg import DetailedLegOptimiser
 
+    # The detailed leg over the whole thesis grid (box limits): each torque row is a chain from
+    # a cold start (as the sweep's chains), the three solvers interleaved point by point.
     legs = {
         name: DetailedLegOptimiser(load_leg_description(), config, solver=name)
-        for name in ("ipopt", "fast")
+        for name in ("ipopt", "fast", "reduced_ipm")
     }
     leg_wall: dict[str, list[float]] = {name: [] for name in legs}
     leg_cpu: dict[str, list[float]] = {name: [] for name in legs}
     leg_iterations: dict[str, list[int]] = {name: [] for name in legs}
     leg_heights: dict[str, list[float]] = {name: [] for name in legs}
-    for leg in legs.values():
-        leg.solve(tau_max_nm=float(TAUS[-1]), omega_max_rad_s=float(OMEGAS[-1]))
+    leg_fallbacks = 0
     for _ in range(repeats):
-        for omega in list(OMEGAS[::-1]) + list(OMEGAS):
-            for name, leg in legs.items():
-                start_cpu = time.process_time()
-                plan = leg.solve(tau_max_nm=float(TAUS[-1]), omega_max_rad_s=float(omega))
-                leg_cpu[name].append(time.process_time() - start_cpu)
-                leg_wall[name].append(plan.solve_time_s)
-                leg_iterations[name].append(plan.iterations)
-                leg_heights[name].append(plan.h_max_m)
+        for tau in TAUS[::-1]:
+            for leg in legs.values():
+                leg.reset()
+            for omega in OMEGAS[::-1]:
+                for name, leg in legs.items():
+                    start_cpu = time.process_time()
+                    plan = leg.solve(tau_max_nm=float(tau), omega_max_rad_s=float(omega))
+                    used_cpu = time.process_time() - start_cpu
+                    leg_heights[name].append(plan.h_max_m)
+                    if plan.extras.get("warm_started"):
+                        leg_cpu[name].append(used_cpu)
+                        leg_wall[name].append(plan.solve_time_s)
+                        leg_iterations[name].append(plan.iterations)
+                    leg_fallbacks += int(plan.extras.get("fallback", 0.0))
     for name in legs:
         print(
             f"  {'detailed leg warm (' + name + ')':<28}{_percentiles_ms(leg_wall[name]):<30}"
             f"{_percentiles_ms(leg_cpu[name]):<30}{np.median(leg_iterations[name]):.0f}"
         )
-    leg_diff = max(abs(a - b) for a, b in zip(leg_heights["fast"], leg_heights["ipopt"]))
-    print(f"  max |h_max(detailed fast) - h_max(detailed ipopt)|: {leg_diff:.2e} m")
+    for name in ("fast", "reduced_ipm"):
+        leg_diff = max(abs(a - b) for a, b in zip(leg_heights[name], leg_heights["ipopt"]))
+        print(f"  max |h_max(detailed {name}) - h_max(detailed ipopt)| over the grid: "
+              f"{leg_diff:.2e} m")
+    print(f"  detailed leg reduced_ipm fallbacks to IPOPT: {leg_fallbacks}")
 
     from qddleg_core.studies import sweep
 

@@ -59,6 +59,7 @@ from qddleg_core.leg import LegDescription, load_leg_description, resolve_leg_pa
 from qddleg_core.optimisation._warm_start import start_name
 from qddleg_core.optimisation.detailed_leg import (
     _HUGE,  # ActuatorLimits' documented stand-in for an inactive voltage line
+    DETAILED_LEG_SOLVERS,
     ActuatorLimits,
     DetailedLegOptimiser,
 )
@@ -108,8 +109,8 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
         "warm-solve method: ipopt (the reference IPOPT, default); fast (IPOPT, adaptive "
         "barrier); sqp (experimental SQP on the reduced 6-variable NLP); reduced_ipm (interior "
         "point on the reduced NLP, about 5x faster warm, the reference's optimum). Cold and "
-        "target solves are the reference IPOPT's in all. detailed_leg: ipopt is its reference, "
-        "any other choice its fast warm IPOPT (with multipliers)",
+        "target solves are the reference IPOPT's in all. detailed_leg: ipopt, fast and "
+        "reduced_ipm as named (its reduced NLP eliminates the joints), sqp its fast IPOPT",
         choices=SOLVERS,
     ),
     ParameterSpec(
@@ -238,11 +239,11 @@ def build_optimiser(
     config: KneeExtensorConfig, values: dict[str, Any]
 ) -> KneeExtensorOptimiser | DetailedLegOptimiser:
     """The optimiser of the ``model`` and ``solver`` parameters, built once (warm-started
-    afterwards). The detailed leg has the reference and one fast warm solve (any ``solver``
-    but ``ipopt`` picks it)."""
+    afterwards). The detailed leg has ``ipopt``, ``fast`` and ``reduced_ipm``; ``sqp`` (the
+    knee extensor's experimental SQP) picks its ``fast``."""
     solver = str(values["solver"])
     if values["model"] == "detailed_leg":
-        detailed_solver = "ipopt" if solver == "ipopt" else "fast"
+        detailed_solver = solver if solver in DETAILED_LEG_SOLVERS else "fast"
         return DetailedLegOptimiser(leg_from_parameters(values), config, solver=detailed_solver)
     return KneeExtensorOptimiser(config, solver=solver)
 

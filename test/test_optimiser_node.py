@@ -239,7 +239,8 @@ def test_the_plan_describes_itself_for_both_models(start_node, ros_node) -> None
     from qddleg_msgs_py.qos import PLAN_INFO_QOS
 
     process = start_node(
-        "optimiser", "--ros-args", "--params-file", str(CONFIG_FILE), "-p", "model:=detailed_leg"
+        "optimiser", "--ros-args", "--params-file", str(CONFIG_FILE), "-p", "model:=detailed_leg",
+        "-p", "solver:=reduced_ipm",  # its warm solves: the reduced NLP's interior point
     )
     leg = load_leg_description(config_path("leg.yaml"))
     reference = DetailedLegOptimiser(leg, KneeExtensorConfig.load(CONFIG_FILE)).solve()
@@ -272,8 +273,10 @@ def test_the_plan_describes_itself_for_both_models(start_node, ros_node) -> None
     for key in ("z0", "alpha_1", "alpha_4", "stance_time_s", "node_count", "gear_ratio"):
         assert plan.extras[key] == pytest.approx(reference.extras[key], rel=1e-5, abs=1e-9)
 
-    described = optimise(ros_node, timeout_s=60.0)
+    described = optimise(ros_node, timeout_s=60.0)  # warm: the reduced interior point
     assert described.model == "detailed_leg" and described.h_max_m < described.take_off_apex_m
+    assert described.h_max_m == pytest.approx(reference.h_max_m, abs=1e-6)
+    assert described.extras["warm_started"] == 1.0 and described.extras["fallback"] == 0.0
     boxed = optimise(ros_node, timeout_s=60.0, model="knee_extensor", tau_max=9.7, omega_max=37.0)
     assert boxed.model == "knee_extensor"
     assert boxed.joint_limits["knee"].peak_torque_nm == 9.7
@@ -329,3 +332,16 @@ def test_target_apex_over_ros(start_node, ros_node) -> None:
     assert process.alive(), process.output()
     assert "optimiser ready" in process.output()  # its log is read ...
     assert "rebuilding the NLP" not in process.output()  # ... and holds no rebuild
+
+
+def test_build_optimiser_gives_the_detailed_leg_its_solver() -> None:
+    """``solver`` reaches the detailed leg as named where it has it (``ipopt``, ``fast``,
+    ``reduced_ipm``); the knee extensor's experimental ``sqp`` picks its ``fast``."""
+    from qddleg_ros.optimiser_node import build_optimiser
+
+    config = KneeExtensorConfig.load(CONFIG_FILE)
+    for solver, expected in (("reduced_ipm", "reduced_ipm"), ("ipopt", "ipopt"),
+                             ("fast", "fast"), ("sqp", "fast")):
+        built = build_optimiser(config, {"model": "detailed_leg", "solver": solver,
+                                         "leg_description": "leg.yaml"})
+        assert built.solver == expected, solver

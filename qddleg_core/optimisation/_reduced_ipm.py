@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from scipy.linalg import lapack
@@ -235,6 +235,24 @@ class ReducedKneeExtensorModel:
         return evaluation, hess
 
 
+class ReducedModel(Protocol):
+    """What :class:`ReducedInteriorPoint` needs of a reduced NLP: scaled variable bounds, row
+    bounds and one evaluation of objective, rows and derivatives (with the Hessian of the
+    Lagrangian when row multipliers are given). :class:`ReducedKneeExtensorModel` and
+    :class:`~._reduced_detailed.ReducedDetailedLegModel` are two."""
+
+    lbg: np.ndarray
+    ubg: np.ndarray
+    lbx: np.ndarray
+    ubx: np.ndarray
+    row_count: int
+    scale: np.ndarray
+
+    def evaluate(
+        self, y: np.ndarray, params: np.ndarray, row_multipliers: np.ndarray | None
+    ) -> tuple[ReducedEvaluation, np.ndarray | None]: ...
+
+
 @dataclass(frozen=True, eq=False)
 class IpmResult:
     """One interior-point run: scaled solution, slacks and multipliers, status, iterations."""
@@ -248,13 +266,13 @@ class IpmResult:
 
 
 class ReducedInteriorPoint:
-    """Primal-dual interior-point method (module doc) on a :class:`ReducedKneeExtensorModel`.
+    """Primal-dual interior-point method (module doc) on a :class:`ReducedModel`.
 
     The one-sided constraints ``c(y) >= 0`` are the finite sides of the rows' and the
     variables' bounds: ``g - lbg``, ``ubg - g``, ``y - lbx``, ``ubx - y``.
     """
 
-    def __init__(self, model: ReducedKneeExtensorModel) -> None:
+    def __init__(self, model: ReducedModel) -> None:
         self.model = model
         lower_rows = np.flatnonzero(np.isfinite(model.lbg))
         upper_rows = np.flatnonzero(np.isfinite(model.ubg))
@@ -290,6 +308,20 @@ class ReducedInteriorPoint:
         self._stacked_jacobian = np.zeros((rows + 6, 6))
         self._stacked_jacobian[rows:] = np.eye(6)
         self._stacked_values = np.zeros(rows + 6)
+
+    def multipliers_from_lagrange(
+        self, row_multipliers: np.ndarray, variable_multipliers: np.ndarray
+    ) -> np.ndarray:
+        """The multipliers ``z >= 0`` of ``c(y) >= 0`` from Lagrange multipliers of
+        ``f + lam^T g + lam_y^T y`` (CasADi's sign: positive at an active upper bound, negative
+        at a lower one), e.g. a full NLP's whose inequality rows are this model's rows."""
+        lam, lam_y = row_multipliers, variable_multipliers
+        return np.concatenate([
+            np.maximum(-lam[self._lower_rows], 0.0),
+            np.maximum(lam[self._upper_rows], 0.0),
+            np.maximum(-lam_y[self._lower_vars], 0.0),
+            np.maximum(lam_y[self._upper_vars], 0.0),
+        ])
 
     def constraints(self, evaluation: ReducedEvaluation, y: np.ndarray) -> np.ndarray:
         """``c(y)`` of an evaluation at ``y``."""

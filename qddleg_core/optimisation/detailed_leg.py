@@ -53,6 +53,8 @@ from qddleg_core.errors import ConfigError
 from qddleg_core.kinematics import inverse_kinematics
 from qddleg_core.leg import LegDescription
 from qddleg_core.optimisation._plan import plan_from_solution
+from qddleg_core.optimisation._reduced_detailed import ReducedDetailedLegModel
+from qddleg_core.optimisation._reduced_ipm import ReducedInteriorPoint
 from qddleg_core.optimisation._target_apex import solve_target_apex
 from qddleg_core.optimisation._warm_start import (
     WARM_IPOPT_OPTIONS,
@@ -72,12 +74,15 @@ from qddleg_core.optimisation.knee_extensor import (
 from qddleg_core.plan import JumpPlan
 from qddleg_core.validation import require_positive
 
-DETAILED_LEG_SOLVERS: tuple[str, ...] = ("ipopt", "fast")
+DETAILED_LEG_SOLVERS: tuple[str, ...] = ("ipopt", "fast", "reduced_ipm")
 """``ipopt`` (the default and the reference): a warm solve starts from the previous optimum,
 primal only, under the cold barrier settings (32 iterations median along a row of the thesis
 grid); ``fast``: a second IPOPT instance warm-starts from the previous optimum with its
 multipliers under :data:`~._warm_start.WARM_IPOPT_OPTIONS` (8 iterations, the same optimum to
-1e-8 m; docs/optimiser.md). Cold and target-apex solves are the same in both."""
+1e-8 m; docs/optimiser.md); ``reduced_ipm``: the interior point of :mod:`._reduced_ipm` on the
+6-variable reduced NLP of :mod:`._reduced_detailed` (joints eliminated through the leg's
+branch), falling back to the reference's warm solve if it fails. Cold and target-apex solves
+are the reference's in all."""
 
 _HUGE = 1.0e9
 """Stand-in for an inactive limit (a voltage line in box mode): keeps the constraint scaled."""
@@ -240,8 +245,9 @@ class DetailedLegOptimiser:
         config: Node count, joint-angle box, crouch depth, stance-time range and IPOPT settings
             (the knee-extensor's config; its mass, link length and limits are not used: those
             come from ``leg``). Joint-angle bounds are intersected with the leg's joint limits.
-        solver: ``ipopt`` (default, the reference) or ``fast`` (warm solves with multipliers),
-            see :data:`DETAILED_LEG_SOLVERS`.
+        solver: ``ipopt`` (default, the reference), ``fast`` (warm solves with multipliers)
+            or ``reduced_ipm`` (warm solves on the reduced NLP), see
+            :data:`DETAILED_LEG_SOLVERS`.
     """
 
     def __init__(
@@ -417,6 +423,10 @@ class DetailedLegOptimiser:
         }
         self._solver = ca.nlpsol("detailed_leg", "ipopt", problem, common)
         self._solver_warm: Any = None
+        self._ipm: ReducedInteriorPoint | None = None
+        self._reduced_multipliers: tuple[np.ndarray, np.ndarray] | None = None
+        if self.solver == "reduced_ipm":
+            self._ipm = ReducedInteriorPoint(ReducedDetailedLegModel(self))
         if self.solver == "fast":
             warm_options = {**common, **WARM_IPOPT_OPTIONS}
             self._solver_warm = ca.nlpsol("detailed_leg_warm", "ipopt", problem, warm_options)
@@ -571,10 +581,23 @@ class DetailedLegOptimiser:
         limits = tuple(float(v) for v in params)
         start = time.perf_counter()
         warm = self._warm_start_for(limits, _plan_limits(ratio, knee), warm_start)
-        cold_checked = False
+        cold_checked = fallback = False
         if warm is None:
             outcome = self._run(self.initial_guess(), params, warm=False)
             iterations = outcome.iterations
+        elif self._ipm is not None:
+            outcome = self._run_ipm(self._ipm, warm, params)
+            iterations = outcome.iterations
+            if not outcome.success:  # the reference's warm solve (primal start)
+                fallback = True
+                outcome = self._run(warm.x, params, warm=True)
+                iterations += outcome.iterations
+            if outcome.needs_cold_check(warm, _box_limits_grew(warm.limits, limits)):
+                cold = self._run(self.initial_guess(), params, warm=False)
+                iterations += cold.iterations
+                cold_checked = True
+                if cold.at_least_as_good_as(outcome):
+                    outcome = cold
         else:
             fast = self._solver_warm is not None
             outcome = self._run(
@@ -597,7 +620,9 @@ class DetailedLegOptimiser:
                     outcome = cold
         elapsed = time.perf_counter() - start
         if outcome.success:  # a failure keeps the previous success, and is never a start
-            keep = self._solver_warm is not None and outcome.lam_x.size == outcome.x.size
+            keep = (self._solver_warm is not None or self._ipm is not None) and (
+                outcome.lam_x.size == outcome.x.size
+            )
             self._previous = WarmStart(
                 outcome.x,
                 outcome.lam_x if keep else None,
@@ -618,7 +643,56 @@ class DetailedLegOptimiser:
             {
                 "warm_started": float(outcome.warm and outcome.success),
                 "cold_checked": float(cold_checked),
+                "fallback": float(fallback),
             },
+        )
+
+    def _run_ipm(
+        self, ipm: ReducedInteriorPoint, warm: WarmStart, params: np.ndarray
+    ) -> SolveOutcome:
+        """One interior-point run on the reduced NLP from ``warm`` (with its own multipliers
+        when ``warm`` is its last solution, else ``mu / s``); the outcome's ``x`` is the full
+        decision vector (the joints of the reduced model's branch)."""
+        model = ipm.model
+        assert isinstance(model, ReducedDetailedLegModel)
+        n = self.node_count
+        multipliers = None
+        known = self._reduced_multipliers
+        if known is not None and warm.is_solution(known[0]):
+            multipliers = known[1]
+        elif warm.lam_x is not None and warm.lam_g is not None:  # an IPOPT solution's
+            multipliers = ipm.multipliers_from_lagrange(
+                *model.lagrange_multipliers_of_full(warm.lam_x, warm.lam_g)
+            )
+        model.set_knee_guess(warm.x[7 : 6 + 2 * n : 2])
+        result = ipm.solve(
+            np.asarray(warm.x[:6], dtype=float) / model.scale,
+            params,
+            multipliers,
+            tolerance=self.config.solver_tolerance,
+        )
+        x = np.array(warm.x, dtype=float)  # a failed run's iterate is not kept
+        h_max = math.nan
+        success = result.success
+        if success:
+            x[:6] = result.y * model.scale
+            q, qd = model.joints(result.y)
+            x[6 : 6 + 2 * n] = q.reshape(-1)
+            x[6 + 2 * n :] = qd.reshape(-1)
+            h_max = model.h_max(result.y)
+            # The joints must be the full NLP's (the leg's branch within its joint box).
+            success = bool(np.all(x >= self._lbx - 1e-9) and np.all(x <= self._ubx + 1e-9))
+            if success:
+                self._reduced_multipliers = (x, result.multipliers)
+        return SolveOutcome(
+            x=x,
+            lam_x=result.multipliers,
+            lam_g=np.zeros(0),
+            success=success,
+            status=result.status if success or not result.success else "Joint_Box_Violated",
+            iterations=result.iterations,
+            h_max_m=h_max,
+            warm=True,
         )
 
     def _solve_target(

@@ -932,6 +932,7 @@ class KneeExtensorOptimiser:
         when ``warm`` is its last solution, else ``mu / s``); the outcome's ``x`` is the full
         decision vector (joints by the closed-form inverse kinematics)."""
         model = ipm.model
+        assert isinstance(model, ReducedKneeExtensorModel)
         multipliers = None
         known = self._reduced_multipliers
         if known is not None and warm.is_solution(known[0]) and known[1].size != 6:
