@@ -7,7 +7,9 @@
   sweep and the benchmark) and a row-major chain (far jumps start cold) reach the reference
   IPOPT's optimum to 1e-6 m at every point, with every bound holding at the nodes (the torque
   bound at the plan's own torques), and no fallback;
-* cold solves are the reference's (the same IPOPT runs from the same three starts, bit for bit);
+* cold solves reach the reference's cold optimum from the same winning start (the interior point
+  runs from each of the three starts, IPOPT where it fails; bit for bit the reference's when it
+  fails everywhere);
 * a failing interior-point run falls back to the reference IPOPT; a warm result below its start
   although the limits grew is caught by the cold check (issue 12's policy applies);
 * issue 12's poisoned sequence (0.06 -> 9.7 N m ...) gives the cold optimum;
@@ -103,16 +105,33 @@ def test_warm_chain_equals_the_reference_at_every_thesis_grid_point(
     assert warm_count >= (99 if serpentine else 90)  # row-major: each new row starts cold
 
 
-def test_cold_solves_are_the_reference_solves(config: KneeExtensorConfig) -> None:
+def test_cold_solves_reach_the_reference_cold_optimum(
+    config: KneeExtensorConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The three deterministic starts run the interior point first (IPOPT from a start where it
+    fails): the same optimum as the reference's three IPOPT runs, won by the same start. With
+    the cold interior point failing everywhere the solves are the reference's, bit for bit."""
+    from qddleg_core.optimisation import knee_extensor
+
     fast = KneeExtensorOptimiser(config, solver="reduced_ipm")
     reference = KneeExtensorOptimiser(config)
-    for tau, omega in _grid(False)[::33]:
+    points = _grid(False)[::11]
+    expected = {}
+    for tau, omega in points:
         fast.reset()
         reference.reset()
-        got, expected = fast.solve(tau, omega), reference.solve(tau, omega)
-        assert got.h_max_m == expected.h_max_m
-        assert got.extras["start"] == expected.extras["start"]
-        assert got.extras["warm_started"] == 0.0
+        got = fast.solve(tau, omega)
+        expected[(tau, omega)] = reference.solve(tau, omega)
+        assert got.success and got.extras["warm_started"] == 0.0
+        assert got.h_max_m == pytest.approx(expected[(tau, omega)].h_max_m, abs=1e-6)
+        assert got.extras["start"] == expected[(tau, omega)].extras["start"]
+    assert fast._solver_warm_instance is None  # never needed here
+    monkeypatch.setattr(knee_extensor, "IPM_COLD_MAX_ITERATIONS", 1)
+    for tau, omega in points[::3]:
+        fast.reset()
+        got = fast.solve(tau, omega)
+        assert got.h_max_m == expected[(tau, omega)].h_max_m
+        assert got.iterations == expected[(tau, omega)].iterations + 3  # 3 failed 1-step runs
 
 
 def test_a_failing_interior_point_falls_back_to_ipopt(
@@ -148,7 +167,7 @@ def test_a_warm_result_below_its_start_is_cold_checked(
     plan = fast.solve(9.7, 37.0)
     assert plan.extras["cold_checked"] == 1.0 and plan.extras["warm_started"] == 0.0
     cold = KneeExtensorOptimiser(config).solve(9.7, 37.0)
-    assert plan.h_max_m == cold.h_max_m
+    assert plan.h_max_m == pytest.approx(cold.h_max_m, abs=1e-6)
 
 
 def test_issue_12_sequence_gives_the_cold_optimum(config: KneeExtensorConfig) -> None:

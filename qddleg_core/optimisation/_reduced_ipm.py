@@ -54,6 +54,14 @@ IPM_TOLERANCE = 1e-8
 IPM_WARM_MU = 1e-6
 """Initial barrier parameter of a warm solve (the reference warm IPOPT's ``mu_init``)."""
 
+IPM_COLD_MU = 0.1
+"""Initial barrier parameter of a run from a cold start (IPOPT's default ``mu_init``)."""
+
+IPM_COLD_MAX_ITERATIONS = 100
+"""A run from a cold start that has not converged after this many iterations fails (and the
+reference IPOPT runs from that start instead). Measured over 4 x 4 thesis-grid points x 3 starts:
+33 iterations median, 6 of 48 starts failed."""
+
 IPM_PUSH = 1e-9
 """Slacks and multipliers of a warm start are pushed to at least this (IPOPT's warm pushes)."""
 

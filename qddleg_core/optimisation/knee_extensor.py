@@ -49,7 +49,13 @@ from qddleg_core import GRAVITY_M_S2, bezier
 from qddleg_core.errors import ConfigError
 from qddleg_core.kinematics import foot_jacobian, knee_extensor_pose
 from qddleg_core.optimisation._plan import plan_from_solution
-from qddleg_core.optimisation._reduced_ipm import ReducedInteriorPoint, ReducedKneeExtensorModel
+from qddleg_core.optimisation._reduced_ipm import (
+    IPM_COLD_MAX_ITERATIONS,
+    IPM_COLD_MU,
+    IPM_WARM_MU,
+    ReducedInteriorPoint,
+    ReducedKneeExtensorModel,
+)
 from qddleg_core.optimisation._reduced_sqp import ReducedSqp
 from qddleg_core.optimisation._target_apex import solve_target_apex
 from qddleg_core.optimisation._warm_start import (
@@ -558,11 +564,14 @@ class KneeExtensorOptimiser:
             "ipopt.nlp_scaling_method": "gradient-based",
         }
         self._problem, self._common_options = problem, common
-        self._solver_cold = self._make_solver(self.solver, warm=False)
-        # reduced_ipm needs the warm IPOPT only as its fallback: built on first use (half of
-        # the build time, which the sweep's parent process pays before it forks).
+        # reduced_ipm needs the IPOPT instances only as its fallbacks and for target solves:
+        # built on first use (nearly all of the build time, which a sweep pays per chain set).
+        lazy = self.solver == "reduced_ipm"
+        self._solver_cold_instance: Any = (
+            None if lazy else self._make_solver(self.solver, warm=False)
+        )
         self._solver_warm_instance: Any = (
-            None if self.solver == "reduced_ipm" else self._make_solver(self.solver, warm=True)
+            None if lazy else self._make_solver(self.solver, warm=True)
         )
         self._sqp: ReducedSqp | None = ReducedSqp(self) if self.solver == "sqp" else None
         self._ipm: ReducedInteriorPoint | None = (
@@ -576,6 +585,13 @@ class KneeExtensorOptimiser:
         self._trajectory = ca.Function("trajectory", [x], [z, zd, fz, tau_hip, tau_knee, h_max])
         self._h_max = ca.Function("h_max", [x], [h_max])
         self._joule_heat = ca.Function("joule_heat", [x], [joule_heat])
+
+    @property
+    def _solver_cold(self) -> Any:
+        """The cold IPOPT instance (built on first use for ``reduced_ipm``)."""
+        if self._solver_cold_instance is None:
+            self._solver_cold_instance = self._make_solver(self.solver, warm=False)
+        return self._solver_cold_instance
 
     @property
     def _solver_warm(self) -> Any:
@@ -846,8 +862,14 @@ class KneeExtensorOptimiser:
         best: SolveOutcome | None = None
         best_index, iterations = 0, 0
         for index, guess in enumerate(self.cold_guesses()):
-            outcome = self._run(self._solver_cold, guess, params, {})
-            iterations += outcome.iterations
+            outcome = None
+            if self._ipm is not None:  # reduced_ipm: its interior point first, IPOPT if it fails
+                attempt = self._run_ipm_from(self._ipm, guess, params, None, warm=False)
+                iterations += attempt.iterations
+                outcome = attempt if attempt.success else None
+            if outcome is None:
+                outcome = self._run(self._solver_cold, guess, params, {})
+                iterations += outcome.iterations
             if best is None or (
                 outcome.success
                 and (not best.success or outcome.h_max_m > best.h_max_m + MONOTONE_TOLERANCE_M)
@@ -931,19 +953,34 @@ class KneeExtensorOptimiser:
         """One interior-point run on the reduced NLP from ``warm`` (with its own multipliers
         when ``warm`` is its last solution, else ``mu / s``); the outcome's ``x`` is the full
         decision vector (joints by the closed-form inverse kinematics)."""
-        model = ipm.model
-        assert isinstance(model, ReducedKneeExtensorModel)
         multipliers = None
         known = self._reduced_multipliers
         if known is not None and warm.is_solution(known[0]) and known[1].size != 6:
             multipliers = known[1]
+        return self._run_ipm_from(ipm, warm.x, params, multipliers, warm=True)
+
+    def _run_ipm_from(
+        self,
+        ipm: ReducedInteriorPoint,
+        x0: np.ndarray,
+        params: np.ndarray,
+        multipliers: np.ndarray | None,
+        warm: bool,
+    ) -> SolveOutcome:
+        """One interior-point run from the full decision vector ``x0``: warm (``mu_init``
+        1e-6, :data:`~._reduced_ipm.IPM_MAX_ITERATIONS`) or from a cold start
+        (:data:`~._reduced_ipm.IPM_COLD_MU`, :data:`~._reduced_ipm.IPM_COLD_MAX_ITERATIONS`)."""
+        model = ipm.model
+        assert isinstance(model, ReducedKneeExtensorModel)
         result = ipm.solve(
-            np.asarray(warm.x[:6], dtype=float) / model.scale,
+            np.asarray(x0[:6], dtype=float) / model.scale,
             params,
             multipliers,
+            mu_init=IPM_WARM_MU if warm else IPM_COLD_MU,
             tolerance=self.config.solver_tolerance,
+            max_iterations=None if warm else IPM_COLD_MAX_ITERATIONS,
         )
-        x = np.array(warm.x, dtype=float)  # a failed run's iterate is not kept
+        x = np.array(x0, dtype=float)  # a failed run's iterate is not kept
         h_max = math.nan
         if result.success:
             x[:6] = result.y * model.scale
@@ -960,7 +997,7 @@ class KneeExtensorOptimiser:
             status=result.status,
             iterations=result.iterations,
             h_max_m=h_max,
-            warm=True,
+            warm=warm,
         )
 
     def _plan_from_solution(
