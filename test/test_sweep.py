@@ -170,3 +170,27 @@ def test_a_chain_through_a_tiny_torque_equals_single_cold_solves():
         assert point.h_max_m == pytest.approx(single.h_max_m, abs=1e-6), point.row()
     # warm-started exactly where the neighbour is near (0.07 -> 0.08, 37 -> 35 rad/s)
     assert [p.warm_started for p in points] == [False, True, False, False, False, True]
+
+
+def test_the_detailed_leg_sweep_takes_its_solver(tmp_path):
+    """``qddleg design sweep --model detailed_leg --solver reduced_ipm``: the detailed leg's
+    reduced interior point gives the reference's surface (1e-6 m) on a 2 x 3 grid, in one chain;
+    a solver the detailed leg lacks (``sqp``) is refused with a one-line error."""
+    from qddleg_core.leg import load_leg_description
+    from qddleg_core.optimisation.detailed_leg import DetailedLegOptimiser
+    from qddleg_ros.tools import study_sweep
+
+    argv = ["qddleg design sweep", "--model", "detailed_leg", "--tau-values", "8,9.7",
+            "--omega-values", "30,33.5,37", "--rows-per-chain", "2", "--workers", "1",
+            "--no-progress"]
+    assert study_sweep.main([*argv, "--out", str(tmp_path), "--solver", "reduced_ipm"]) == 0
+    with open(tmp_path / "sweep.csv", newline="", encoding="utf-8") as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 6 and all(row["success"] == "True" for row in rows)
+    assert sum(row["warm_started"] == "True" for row in rows) == 5  # one chain, one cold start
+    for row in rows:
+        expected = DetailedLegOptimiser(load_leg_description()).solve(
+            tau_max_nm=float(row["tau_max_nm"]), omega_max_rad_s=float(row["omega_max_rad_s"])
+        )
+        assert float(row["h_max_m"]) == pytest.approx(expected.h_max_m, abs=1e-6)
+    assert study_sweep.main([*argv, "--out", str(tmp_path / "x"), "--solver", "sqp"]) != 0

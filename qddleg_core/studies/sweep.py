@@ -335,12 +335,15 @@ class DetailedLegFactory:
         leg_path: Leg description YAML (default ``config/leg.yaml``).
         gear_ratio: Gear ratio for the reflected rotor inertia (default: the leg's).
         overrides: Knee-extensor config overrides (node count, bounds, solver settings).
+        solver: The optimiser's ``solver`` (``ipopt``, the reference, ``fast`` or
+            ``reduced_ipm``: ``detailed_leg.DETAILED_LEG_SOLVERS``).
     """
 
     leg_path: str | None = None
     gear_ratio: float | None = None
     overrides: tuple[tuple[str, Any], ...] = ()
     name: str = "detailed_leg"
+    solver: str = "ipopt"
 
     def build(self) -> LimitSolver:
         """A :class:`DetailedLegOptimiser` behind the LimitSolver interface."""
@@ -358,7 +361,7 @@ class DetailedLegFactory:
                 knee_actuator=dataclasses.replace(leg.knee_actuator, gear_ratio=self.gear_ratio),
             )
         config = KneeExtensorConfig().replace(**dict(self.overrides))
-        return _DetailedBox(DetailedLegOptimiser(leg, config))
+        return _DetailedBox(DetailedLegOptimiser(leg, config, solver=self.solver))
 
 
 @dataclass(frozen=True)

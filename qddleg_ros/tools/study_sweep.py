@@ -56,8 +56,8 @@ def add_sweep_options(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--optimiser-config", help="optimiser.yaml for the knee extensor")
     run.add_argument(
         "--solver",
-        help="knee extensor's warm solver: ipopt (reference, default), fast, sqp, reduced_ipm "
-        "(docs/optimiser.md)",
+        help="warm solver: ipopt (reference, default), fast, sqp (knee extensor only), "
+        "reduced_ipm (docs/optimiser.md)",
     )
     run.add_argument("--node-count", type=int, help="optimiser nodes N (override)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -104,7 +104,9 @@ def sweep_from_args(args: argparse.Namespace) -> Any:
         factory.config()  # validate now: a bad config is a one-line error, not a worker crash
         factory.check_solver()
     elif model == "detailed_leg":
-        factory = DetailedLegFactory(args.leg, None, overrides)
+        factory = DetailedLegFactory(
+            args.leg, None, overrides, solver=str(pick("solver", "solver", "ipopt"))
+        )
         factory.build()
     else:
         raise ConfigError(
