@@ -9,6 +9,8 @@ optimiser:
     leg_description: ""         # detailed_leg: '' = config/leg.yaml (the bridge's and controller's)
     solver: ipopt               # ipopt (reference) | fast | sqp | reduced_ipm (warm solves on the
                                 # reduced NLP, ~5x faster; docs/optimiser.md "Solver choice")
+    dense_torque_bound: false   # true: the knee-torque bound also between the nodes (ipopt or
+                                # fast, knee_extensor only; ~3x slower solves)
     target_apex_m: 0.0          # 0 = maximise the apex; > 0 = jump to this apex (m) with the
                                 # least Joule heat (docs/optimiser.md "Jump to a height")
     body_mass_kg: 0.66          # lumped mass M on the rail (thesis 2.1.3)

@@ -114,6 +114,13 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
         choices=SOLVERS,
     ),
     ParameterSpec(
+        "dense_torque_bound",
+        False,
+        "knee_extensor with solver ipopt or fast: also enforce the knee-torque bound at 3 points "
+        "inside every node interval (worst excess between nodes 5.9e-5 of tau_max instead of "
+        "8.7e-4; solves about 3x slower); refused with the reduced solvers and the detailed leg",
+    ),
+    ParameterSpec(
         "target_apex_m",
         0.0,
         "apex of the planned jump (m): 0 = maximise the apex; > 0 = jump to this apex with the "
@@ -223,6 +230,13 @@ def _validate_all(values: dict[str, Any]) -> str | None:
             leg_from_parameters(values)
     except ConfigError as error:
         return str(error)
+    if values["dense_torque_bound"] and (
+        values["model"] == "detailed_leg" or values["solver"] in ("sqp", "reduced_ipm")
+    ):
+        return (
+            "dense_torque_bound: only the knee extensor's full NLP has it (model knee_extensor, "
+            f"solver ipopt or fast), not model {values['model']} with solver {values['solver']}"
+        )
     return None
 
 
@@ -232,7 +246,7 @@ def _model_key(config: KneeExtensorConfig, values: dict[str, Any]) -> tuple[Any,
     solver = str(values["solver"])
     if values["model"] == "detailed_leg":
         return ("detailed_leg", str(values["leg_description"]), normalised, solver)
-    return ("knee_extensor", normalised, solver)
+    return ("knee_extensor", normalised, solver, bool(values["dense_torque_bound"]))
 
 
 def build_optimiser(
@@ -245,7 +259,9 @@ def build_optimiser(
     if values["model"] == "detailed_leg":
         detailed_solver = solver if solver in DETAILED_LEG_SOLVERS else "fast"
         return DetailedLegOptimiser(leg_from_parameters(values), config, solver=detailed_solver)
-    return KneeExtensorOptimiser(config, solver=solver)
+    return KneeExtensorOptimiser(
+        config, solver=solver, dense_torque_bound=bool(values["dense_torque_bound"])
+    )
 
 
 def _joint_limits(limits: ActuatorLimits, gear_ratio: float | None) -> JointLimits:

@@ -54,6 +54,8 @@ def get_parameter(node, name: str):
         future = client.call_async(GetParameters.Request(names=[name]))
         assert spin_until(node, future.done, 10.0)
         value = future.result().values[0]
+        if value.type == 1:  # PARAMETER_BOOL
+            return value.bool_value
         return value.double_value if value.type == 3 else value.integer_value
     finally:
         node.destroy_client(client)
@@ -109,7 +111,20 @@ def test_optimiser_node_serves_plans(start_node, ros_node) -> None:
     assert plan.extras["warm_started"] == 1.0 and plan.extras["fallback"] == 0.0
     with pytest.raises(OptimiseError, match="solver"):
         set_optimiser_parameters(ros_node, solver="newton")
-    set_optimiser_parameters(ros_node, solver="ipopt", tau_max=8.0, omega_max=30.0)
+    # 3c. dense_torque_bound: refused with the reduced solver (the node keeps False) ...
+    with pytest.raises(OptimiseError, match="dense_torque_bound"):
+        set_optimiser_parameters(ros_node, dense_torque_bound=True)
+    assert get_parameter(ros_node, "dense_torque_bound") is False
+    # ... and with ipopt the plan holds the torque bound between the nodes too (the core's own
+    # dense re-sampling: <= 1e-4 of tau_max), the in-process dense optimum to 1e-6 m.
+    plan = optimise(ros_node, timeout_s=60.0, solver="ipopt", dense_torque_bound=True,
+                    tau_max=9.7, omega_max=37.0)
+    dense = KneeExtensorOptimiser(KneeExtensorConfig.load(CONFIG_FILE), dense_torque_bound=True)
+    assert plan.h_max_m == pytest.approx(dense.solve(9.7, 37.0).h_max_m, abs=1e-6)
+    resampled = dense.dense_trajectory(plan)
+    assert np.max(np.abs(resampled["knee_torque_nm"])) <= 9.7 * (1.0 + 1e-4)
+    set_optimiser_parameters(ros_node, solver="ipopt", dense_torque_bound=False, tau_max=8.0,
+                             omega_max=30.0)
 
     # 4. Bad values are rejected with a reason; the node keeps its last good values and serves.
     for bad, reason in (

@@ -263,11 +263,13 @@ class KneeExtensorConfig:
         return cls.from_mapping(data or {})
 
 
-SERVICE_PARAMETERS: tuple[str, ...] = ("model", "leg_description", "target_apex_m", "solver")
+SERVICE_PARAMETERS: tuple[str, ...] = (
+    "model", "leg_description", "target_apex_m", "solver", "dense_torque_bound"
+)
 """Parameters of the optimiser node in ``config/optimiser.yaml`` that choose the model (and
-its leg), the solve's goal (``target_apex_m``, an argument of ``solve``) or the solver (an
-argument of the optimiser) rather than configure the NLP; :meth:`KneeExtensorConfig.load`
-skips them."""
+its leg), the solve's goal (``target_apex_m``, an argument of ``solve``) or the solver and its
+formulation (``solver``, ``dense_torque_bound``: arguments of the optimiser) rather than
+configure the NLP; :meth:`KneeExtensorConfig.load` skips them."""
 
 
 def validate_target_apex(target_apex_m: Any) -> float:
