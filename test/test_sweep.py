@@ -188,8 +188,10 @@ def test_the_detailed_leg_sweep_takes_its_solver(tmp_path):
         rows = list(csv.DictReader(stream))
     assert len(rows) == 6 and all(row["success"] == "True" for row in rows)
     assert sum(row["warm_started"] == "True" for row in rows) == 5  # one chain, one cold start
+    reference = DetailedLegOptimiser(load_leg_description())  # built once, cold every point
     for row in rows:
-        expected = DetailedLegOptimiser(load_leg_description()).solve(
+        reference.reset()
+        expected = reference.solve(
             tau_max_nm=float(row["tau_max_nm"]), omega_max_rad_s=float(row["omega_max_rad_s"])
         )
         assert float(row["h_max_m"]) == pytest.approx(expected.h_max_m, abs=1e-6)
