@@ -56,6 +56,7 @@ from qddleg_ros.tools.jump import (
     _count,
     _positive,
     check_output_paths,
+    start_session,
     wait_for_command_readers,
     wait_for_recorder_streams,
     wait_for_stand,
@@ -271,16 +272,7 @@ def run(args: argparse.Namespace, observer: Any = None) -> dict[str, Any]:
         monitor = Monitor()
         from qddleg_msgs_py import names
 
-        started = monitor.call(names.RECORD_START_SERVICE, timeout_s=60.0, processes=processes)
-        if started.success:
-            bag = started.message
-        else:
-            print(f"qddleg hop: recording not started: {started.message}", file=sys.stderr)
-        monitor.wait(lambda: bool(monitor.last_controller()), 60.0, "the controller", processes)
-        if args.timing == "realtime":
-            monitor.call(names.RESET_SERVICE, timeout_s=30.0, processes=processes)
-            monitor.call(names.ENABLE_SERVICE, kind="setbool", data=True, timeout_s=10.0,
-                         processes=processes)
+        bag = start_session(monitor, processes, args.timing, "qddleg hop")
         if args.strategy == "optimised":
             plan_apex = _optimised_plan(monitor, processes, args.stand_timeout)
             predicted = {"fixed_point_m": plan_apex, "eigenvalue": 0.0, "verdict": "stable",

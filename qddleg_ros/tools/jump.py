@@ -702,6 +702,31 @@ def wait_for_recorder_streams(monitor: Monitor, processes: ProcessSet, timeout_s
     monitor.wait(ready, timeout_s, "the recorder to write joint states and wrenches", processes)
 
 
+def start_session(
+    monitor: Monitor, processes: ProcessSet, timing: str, tool: str
+) -> str | None:
+    """The start of a ``jump`` or ``hop`` run on a stack this tool brought up: start recording
+    (returns the bag's path, or None with the reason on stderr), wait for the controller, and
+    on the wall clock put the stand back and enable. A realtime bridge simulates from its
+    start, before the controller runs, so the leg may have collapsed: the reset puts it back
+    (zero torque) and the controller moves to the stand pose from there (wait_for_stand
+    retries if refused)."""
+    from qddleg_msgs_py import names
+
+    bag = None
+    started = monitor.call(names.RECORD_START_SERVICE, timeout_s=60.0, processes=processes)
+    if started.success:
+        bag = str(started.message)
+    else:
+        print(f"{tool}: recording not started: {started.message}", file=sys.stderr)
+    monitor.wait(lambda: bool(monitor.last_controller()), 60.0, "the controller", processes)
+    if timing == "realtime":
+        monitor.call(names.RESET_SERVICE, timeout_s=30.0, processes=processes)
+        monitor.call(names.ENABLE_SERVICE, kind="setbool", data=True, timeout_s=10.0,
+                     processes=processes)
+    return bag
+
+
 def request_jump(monitor: Monitor, processes: ProcessSet, timeout_s: float) -> str:
     """Call /qddleg/jump; while the answer is "not standing still yet", wait and ask again."""
     from qddleg_msgs_py import names
@@ -852,19 +877,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         monitor = Monitor(args.namespace)
         from qddleg_msgs_py import names
 
-        started = monitor.call(names.RECORD_START_SERVICE, timeout_s=60.0, processes=processes)
-        if started.success:
-            bag = started.message
-        else:
-            print(f"qddleg jump: recording not started: {started.message}", file=sys.stderr)
-        monitor.wait(lambda: bool(monitor.last_controller()), 60.0, "the controller", processes)
-        if args.timing == "realtime":
-            # A realtime bridge simulates from its start, before the controller runs: the leg
-            # may have collapsed. Put it back (zero torque) and enable at once: the controller
-            # moves to the stand pose from there (wait_for_stand retries if refused).
-            monitor.call(names.RESET_SERVICE, timeout_s=30.0, processes=processes)
-            monitor.call(names.ENABLE_SERVICE, kind="setbool", data=True, timeout_s=10.0,
-                         processes=processes)
+        bag = start_session(monitor, processes, args.timing, "qddleg jump")
         for index in range(args.jumps):
             runs.append(jump_once(monitor, processes, args, index))
         if bag:
