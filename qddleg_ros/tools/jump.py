@@ -217,13 +217,17 @@ class Monitor:
             with self.lock:
                 self.scheduled.append(trajectory)
 
-    def commanded(self, time_s: float) -> TrajectoryPlayer | None:
-        """The scheduled trajectory running at ``time_s`` (bridge clock), if any."""
+    def commanded(self, time_s: float, late_s: float = 0.0) -> TrajectoryPlayer | None:
+        """The scheduled trajectory running at ``time_s`` (bridge clock), if any, played as the
+        bridge played it: a trajectory that arrived ``late_s`` after its start runs whole from
+        its arrival (``bridge_logic``), so its points come ``late_s`` later."""
         with self.lock:
             candidates = [
                 t for t in self.scheduled if t.start_s <= time_s <= t.start_s + t.duration_s
             ]
-        return TrajectoryPlayer(candidates[-1], candidates[-1].start_s) if candidates else None
+        if not candidates:
+            return None
+        return TrajectoryPlayer(candidates[-1], candidates[-1].start_s + late_s)
 
     def _on_diagnostics(self, msg: Any) -> None:
         for status in msg.status:
@@ -746,8 +750,8 @@ def _bridge_figures(monitor: Monitor) -> dict[str, float]:
     """The bridge's command figures from its newest diagnostics (ms and counts)."""
     values = monitor.bridge_commands()
     figures: dict[str, float] = {}
-    for key in ("late", "max_late_ms", "controller_gap_max_ms", "controller_gap_p99_ms",
-                "stale", "rejected"):
+    for key in ("late", "last_late_ms", "max_late_ms", "controller_gap_max_ms",
+                "controller_gap_p99_ms", "stale", "rejected"):
         try:
             figures[key] = float(values[key])
         except (KeyError, ValueError):
@@ -795,6 +799,7 @@ def jump_once(
     wait_for_stand(monitor, processes, args.stand_timeout)
     wait_for_command_readers(monitor, processes, 30.0)
     wait_for_recorder_streams(monitor, processes, 30.0)
+    late_before = _bridge_figures(monitor)["late"]
     started = time.monotonic()
     message = request_jump(monitor, processes, args.stand_timeout)
     _progress(f"jump {index + 1}: {message}")
@@ -811,11 +816,16 @@ def jump_once(
     if final.get("phase") == "damping":
         raise JumpError(f"controller went to damping: {final.get('reason')}")
     time.sleep(0.3)
+    bridge = _bridge_figures(monitor)
+    # The jump's trajectory is the only one scheduled ahead, so a late count that rose is its
+    # own: the bridge then ran it whole from its arrival, last_late_ms after its start.
+    late = bridge["late"] > late_before and math.isfinite(bridge["last_late_ms"])
     return {
         "planned": planned,
         "push_start_s": final.get("push_start"),
+        "played_late_s": bridge["last_late_ms"] / 1e3 if late else 0.0,
         "wall_s": time.monotonic() - started,
-        "bridge": _bridge_figures(monitor),
+        "bridge": bridge,
     }
 
 
@@ -907,13 +917,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         plan,
         leg,
         pushes,
-        [monitor.commanded(p) if p is not None else None for p in pushes],
+        [monitor.commanded(r["push_start_s"], r["played_late_s"])
+         if r["push_start_s"] is not None else None for r in runs],
     )
     summary["thesis_plan"] = planned
     summary["predicted"] = predicted
     summary["runs"] = []
     for run_info, achieved in zip(runs, jumps):
         achieved["bridge"] = run_info["bridge"]
+        achieved["commanded_late_s"] = run_info["played_late_s"]  # the reference's shift
         achieved["jump_wall_time_s"] = run_info["wall_s"]
         summary["runs"].append(achieved)
     achieved = jumps[0]
