@@ -25,7 +25,6 @@ the commanded apex, landed and standing), 1 otherwise or on failure, 2 on bad op
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import random
@@ -56,6 +55,7 @@ from qddleg_ros.tools.jump import (
     _count,
     _positive,
     check_output_paths,
+    obtain_plan,
     start_session,
     wait_for_command_readers,
     wait_for_recorder_streams,
@@ -180,31 +180,8 @@ def write_figure(
 
 def _optimised_plan(monitor: Monitor, processes: ProcessSet, stand_timeout_s: float) -> float:
     """Plan the jump to the apex; wait until the controller has it. Returns its apex (m)."""
-    from qddleg_msgs_py import names
-    from qddleg_msgs_py.client import plan_matches_reply
-
     wait_for_stand(monitor, processes, stand_timeout_s)
-    with monitor.lock:
-        monitor.plan = None
-    reply = monitor.call(names.OPTIMISE_SERVICE, timeout_s=120.0, resend_s=10.0,
-                         processes=processes)
-    if not reply.success:
-        raise JumpError(f"optimisation failed: {reply.message}")
-    planned = json.loads(reply.message)
-    monitor.wait(
-        lambda: monitor.plan is not None and plan_matches_reply(monitor.plan, planned),
-        30.0, "the plan of the reply", processes,
-    )
-    seen = monitor.controller_count()
-    monitor.wait(
-        lambda: monitor.controller_count() > seen
-        and bool(monitor.last_controller().get("plan_loaded")
-                 or monitor.last_controller().get("plan_refusal")),
-        10.0, "the controller to take the plan", processes,
-    )
-    refusal = monitor.last_controller().get("plan_refusal", "")
-    if refusal:
-        raise JumpError(f"the controller refused the plan: {refusal}")
+    obtain_plan(monitor, processes)
     assert monitor.plan is not None
     return float(monitor.plan.h_max_m)
 

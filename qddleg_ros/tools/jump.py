@@ -759,23 +759,20 @@ def _bridge_figures(monitor: Monitor) -> dict[str, float]:
     return figures
 
 
-def jump_once(
-    monitor: Monitor, processes: ProcessSet, args: argparse.Namespace, index: int
-) -> dict[str, Any]:
-    """Plan, stand, jump, land, stand again; returns the times and the plan's reply."""
+def obtain_plan(monitor: Monitor, processes: ProcessSet) -> dict[str, Any]:
+    """Call the optimiser service, wait for the reply's plan with its info on the wire and for
+    the controller to take it; returns the reply (raises JumpError on a failed solve or a
+    refused plan). ``monitor.plan`` is then that plan."""
     from qddleg_msgs_py import names
+    from qddleg_msgs_py.client import plan_matches_reply
 
-    wait_for_stand(monitor, processes, args.stand_timeout)
-    jumps_before = int(monitor.last_controller().get("jumps", 0))
     with monitor.lock:
         monitor.plan = None
     reply = monitor.call(names.OPTIMISE_SERVICE, timeout_s=120.0, resend_s=10.0,
                          processes=processes)
     if not reply.success:
         raise JumpError(f"optimisation failed: {reply.message}")
-    planned = json.loads(reply.message)
-    from qddleg_msgs_py.client import plan_matches_reply
-
+    planned: dict[str, Any] = json.loads(reply.message)
     monitor.wait(
         lambda: monitor.plan is not None and plan_matches_reply(monitor.plan, planned),
         30.0,
@@ -796,6 +793,17 @@ def jump_once(
     refusal = monitor.last_controller().get("plan_refusal", "")
     if refusal:
         raise JumpError(f"the controller refused the plan: {refusal}")
+    return planned
+
+
+def jump_once(
+    monitor: Monitor, processes: ProcessSet, args: argparse.Namespace, index: int
+) -> dict[str, Any]:
+    """Plan, stand, jump, land, stand again; returns the times and the plan's reply."""
+
+    wait_for_stand(monitor, processes, args.stand_timeout)
+    jumps_before = int(monitor.last_controller().get("jumps", 0))
+    planned = obtain_plan(monitor, processes)
     wait_for_stand(monitor, processes, args.stand_timeout)
     wait_for_command_readers(monitor, processes, 30.0)
     wait_for_recorder_streams(monitor, processes, 30.0)
