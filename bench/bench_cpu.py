@@ -102,17 +102,22 @@ def measure(repo: Path, seconds: float, jumping: bool, out: Path) -> dict[str, f
             caller = threading.Thread(target=_caller, args=(python, env, stop, 4.0), daemon=True)
             caller.start()
             time.sleep(2.0)
-        before = {node: _cpu_s(pid) for node, pid in pids.items()}
-        started = time.monotonic()
-        time.sleep(seconds)
-        elapsed = time.monotonic() - started
-        after = {node: _cpu_s(pid) for node, pid in pids.items()}
-        return {node: 100.0 * (after[node] - before[node]) / elapsed for node in pids}
+        return cpu_percent_over(pids, seconds)
     finally:
         stop.set()
         if caller is not None:
             caller.join(timeout=60)
         _stop_bringup(bringup)
+
+
+def cpu_percent_over(pids: dict[str, int], seconds: float) -> dict[str, float]:
+    """Each process's CPU over the next ``seconds`` (% of one core)."""
+    before = {node: _cpu_s(pid) for node, pid in pids.items()}
+    started = time.monotonic()
+    time.sleep(seconds)
+    elapsed = time.monotonic() - started
+    after = {node: _cpu_s(pid) for node, pid in pids.items()}
+    return {node: 100.0 * (after[node] - before[node]) / elapsed for node in pids}
 
 
 def main(argv: list[str] | None = None) -> None:

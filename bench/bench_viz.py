@@ -36,7 +36,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "bench"))
 sys.path.insert(0, str(REPO / "test"))
 
-from bench_cpu import _caller, _cpu_s, _node_pids, _stop_bringup  # noqa: E402
+from bench_cpu import _caller, _node_pids, _stop_bringup, cpu_percent_over  # noqa: E402
 
 NODES = ("optimiser", "sim-bridge", "controller", "force-logger", "viz")
 CLIENT_TOPICS = ["/joint_states", "/qddleg/wrench", "/tf", "/qddleg/viz/ground_force",
@@ -82,15 +82,11 @@ def measure(seconds: float, viz: bool, client: bool, out: Path,
         caller = threading.Thread(target=_caller, args=(python, env, stop, 4.0), daemon=True)
         caller.start()
         time.sleep(2.0)
-        before = {node: _cpu_s(pid) for node, pid in pids.items()}
         got_before = sum(len(v) for v in watcher.received.messages.values()) if watcher else 0
-        started = time.monotonic()
-        time.sleep(seconds)
-        elapsed = time.monotonic() - started
-        after = {node: _cpu_s(pid) for node, pid in pids.items()}
+        cpu = cpu_percent_over(pids, seconds)
         got = (sum(len(v) for v in watcher.received.messages.values()) - got_before
                if watcher else 0)
-        return {node: 100.0 * (after[node] - before[node]) / elapsed for node in pids}, got
+        return cpu, got
     finally:
         stop.set()
         if watcher is not None:
