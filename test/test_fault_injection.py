@@ -106,7 +106,9 @@ def test_every_node_killed_during_a_jump_leaves_a_safe_stack(tmp_path, timing):
         status = stack.wait_bridge(lambda s: s.get("phase") in ("idle", "damping", "zero",
                                                                  "active"), 20.0,
                                    "the restarted bridge's diagnostics")
-        reply = stack.call(names.JUMP_SERVICE)
+        # Sent again while unanswered (the refusal is idempotent): a fresh client's first
+        # request can lose its response (seen once: the refusal logged, no answer in 60 s).
+        reply = stack.call(names.JUMP_SERVICE, resend_s=2.0)
         assert not reply.success and "damping" in reply.message
         wait_for_stand(stack.mon, stack.processes, 60.0)  # enable -> stands again
         # Sent again while unanswered: a fresh client's first request can lose its response
