@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 import time
 
 import canopen
@@ -279,10 +280,27 @@ def test_sync_overrun_trips(rig) -> None:
     drives[1]._mapping_dirty = False
     drives[1]._tpdo = drives[1]._tpdo[:1]  # only TPDO1 answers: every cycle incomplete
     cycle(host, 0.1)
-    assert host.fault is not None and "SYNC overrun: TPDOs of knee" in host.fault, (
+    # the knee is named as the drive that overran; a busy host may make the hip late at the
+    # last SYNC too (CI once), which the reason mentions apart
+    assert host.fault is not None and re.match(
+        r"SYNC overrun: TPDOs of knee missing for \d+ consecutive cycles", host.fault), (
         host.fault, host.missed_cycles, host.consecutive_missed, host.syncs_sent,
         [s.tpdos for s in host.status], [s.fresh for s in host.status])
     assert host.missed_cycles >= 5
+
+
+def test_sync_overrun_names_the_drive_late_at_every_cycle(rig) -> None:
+    host, _, _ = rig(pdo_timeout_s=5.0, max_missed_cycles=5)
+    host.consecutive_missed = 6
+    host.consecutive_missed_by_joint = [1, 6]
+    assert host._overrun_reason() == ("SYNC overrun: TPDOs of knee missing for 6 consecutive "
+                                      "cycles (late at the last of them too: hip 1)")
+    host.consecutive_missed_by_joint = [6, 6]
+    assert host._overrun_reason() == ("SYNC overrun: TPDOs of hip, knee missing for 6 "
+                                      "consecutive cycles")
+    host.consecutive_missed_by_joint = [2, 1]  # late in turn: neither drive at every cycle
+    assert host._overrun_reason() == ("SYNC overrun: TPDOs missing for 6 consecutive cycles, "
+                                      "drives late in turn (hip 2, knee 1)")
 
 
 def test_shutdown_disables_the_drives(rig) -> None:

@@ -371,7 +371,8 @@ class Cia402Bus(DriveReadings[Cia402Status]):
         self.latencies_s: collections.deque[float] = collections.deque(
             maxlen=self.LATENCY_SAMPLES)
         self._reset_until_s = -math.inf
-        self._missing: list[str] = []
+        # per joint: consecutive SYNCs whose TPDOs of that drive had not all arrived by the next
+        self.consecutive_missed_by_joint = [0] * len(self.joints)
         self._condition = threading.Condition()
         self._tpdo_timeout_armed = False  # by the first SYNC after enable()
         self._problem_count = 0
@@ -584,6 +585,7 @@ class Cia402Bus(DriveReadings[Cia402Status]):
         self.fault = None
         self.fault_at_s = math.nan
         self.consecutive_missed = 0
+        self.consecutive_missed_by_joint = [0] * len(self.joints)
         self._reset_until_s = self.clock() + self.RESET_GRACE_S
         for status in self.status:
             status.emcy_code = 0
@@ -742,12 +744,14 @@ class Cia402Bus(DriveReadings[Cia402Status]):
             # counted once every drive has answered a SYNC (its first mapping takes a while)
             answering = all(s.tpdos for s in self.status)
             if answering and self.syncs_sent and not all(s.fresh == 3 for s in self.status):
-                self._missing = [j.joint for j, s in zip(self.joints, self.status)
-                                 if s.fresh != 3]
                 self.missed_cycles += 1
                 self.consecutive_missed += 1
+                self.consecutive_missed_by_joint = [
+                    count + 1 if status.fresh != 3 else 0
+                    for count, status in zip(self.consecutive_missed_by_joint, self.status)]
             else:
                 self.consecutive_missed = 0
+                self.consecutive_missed_by_joint = [0] * len(self.joints)
             for status in self.status:
                 status.fresh = 0
             self.sync_sent_s = self.clock()
@@ -767,13 +771,26 @@ class Cia402Bus(DriveReadings[Cia402Status]):
         self.frames_sent += 1
         return True
 
+    def _overrun_reason(self) -> str:
+        """Name the drive(s) that overran: those late at every one of the consecutive SYNCs
+        (a busy host can make another drive late at the last one too), else every late one."""
+        counts = dict(zip((j.joint for j in self.joints), self.consecutive_missed_by_joint))
+        overran = [name for name, count in counts.items() if count >= self.consecutive_missed]
+        others = [f"{name} {count}" for name, count in counts.items()
+                  if 0 < count < self.consecutive_missed]
+        if not overran:  # drives late in turn: the bus as a whole overran
+            return (f"SYNC overrun: TPDOs missing for {self.consecutive_missed} consecutive "
+                    f"cycles, drives late in turn ({', '.join(others)})")
+        also = f" (late at the last of them too: {', '.join(others)})" if others else ""
+        return (f"SYNC overrun: TPDOs of {', '.join(overran)} missing for "
+                f"{self.consecutive_missed} consecutive cycles{also}")
+
     def _check_timeouts(self) -> None:
         if not self.configured or not self.enabled or self.fault is not None:
             return
         now = self.clock()
         if self.max_missed_cycles > 0 and self.consecutive_missed > self.max_missed_cycles:
-            self._trip(f"SYNC overrun: TPDOs of {', '.join(self._missing)} missing for "
-                       f"{self.consecutive_missed} consecutive cycles", now)
+            self._trip(self._overrun_reason(), now)
             return
         resetting = now < self._reset_until_s
         for joint, status in zip(self.joints, self.status):
