@@ -220,22 +220,31 @@ def test_an_orphaned_shared_memory_port_is_found_in_proc(tmp_path):
             os.unlink(f"/dev/shm/fastrtps_port{port}")
 
 
-def test_bringup_starts_a_node_anew_that_exited_deaf(tmp_path, monkeypatch):
-    """A node exiting MIDDLEWARE_DEAF_EXIT_CODE is started again and not reported as exited;
-    any other exit is reported."""
+def _node_deaf_at_first_starts(monkeypatch, marker, deaf_starts: int, afterwards: str) -> None:
+    """Every node bringup starts is a script that counts its starts in ``marker``, exits
+    MIDDLEWARE_DEAF_EXIT_CODE at the first ``deaf_starts`` and then runs ``afterwards``."""
     import sys
 
     from qddleg_ros.node_support import MIDDLEWARE_DEAF_EXIT_CODE
     from qddleg_ros.tools import bringup
 
-    marker = tmp_path / "starts"
     script = (
         "import pathlib, sys, time\n"
         f"p = pathlib.Path({str(marker)!r}); n = len(p.read_text()) if p.exists() else 0\n"
         "p.write_text('x' * (n + 1))\n"
-        f"sys.exit({MIDDLEWARE_DEAF_EXIT_CODE}) if n == 0 else (time.sleep(0.5), sys.exit(3))\n"
+        f"sys.exit({MIDDLEWARE_DEAF_EXIT_CODE}) if n < {deaf_starts} else {afterwards}\n"
     )
     monkeypatch.setattr(bringup.NodeSpec, "argv", lambda self: [sys.executable, "-c", script])
+
+
+def test_bringup_starts_a_node_anew_that_exited_deaf(tmp_path, monkeypatch):
+    """A node exiting MIDDLEWARE_DEAF_EXIT_CODE is started again and not reported as exited;
+    any other exit is reported."""
+    from qddleg_ros.tools import bringup
+
+    marker = tmp_path / "starts"
+    _node_deaf_at_first_starts(monkeypatch, marker, deaf_starts=1,
+                               afterwards="(time.sleep(0.5), sys.exit(3))")
     processes = bringup.ProcessSet([bringup.NodeSpec("controller", "controller", None)],
                                    echo=None)
     processes.start()
@@ -256,19 +265,10 @@ def test_bringup_starts_a_node_anew_that_exited_deaf(tmp_path, monkeypatch):
 def test_bringup_starts_a_deaf_node_anew_while_nobody_polls(tmp_path, monkeypatch):
     """The respawn does not wait for a poll of exited(): a tool blocked in a service call on
     the deaf node (which the CI once ran into for 60 s) gets the new node meanwhile."""
-    import sys
-
-    from qddleg_ros.node_support import MIDDLEWARE_DEAF_EXIT_CODE
     from qddleg_ros.tools import bringup
 
     marker = tmp_path / "starts"
-    script = (
-        "import pathlib, sys, time\n"
-        f"p = pathlib.Path({str(marker)!r}); n = len(p.read_text()) if p.exists() else 0\n"
-        "p.write_text('x' * (n + 1))\n"
-        f"sys.exit({MIDDLEWARE_DEAF_EXIT_CODE}) if n < 2 else time.sleep(30)\n"
-    )
-    monkeypatch.setattr(bringup.NodeSpec, "argv", lambda self: [sys.executable, "-c", script])
+    _node_deaf_at_first_starts(monkeypatch, marker, deaf_starts=2, afterwards="time.sleep(30)")
     processes = bringup.ProcessSet([bringup.NodeSpec("optimiser", "optimiser", None)],
                                    echo=None)
     processes.start()
