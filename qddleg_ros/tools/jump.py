@@ -703,7 +703,15 @@ def wait_for_recorder_streams(monitor: Monitor, processes: ProcessSet, timeout_s
 
     with monitor.lock:
         seen = monitor.recorder_status_count
-    monitor.wait(ready, timeout_s, "the recorder to write joint states and wrenches", processes)
+    try:
+        monitor.wait(ready, timeout_s, "the recorder to write joint states and wrenches",
+                     processes)
+    except JumpError as error:
+        with monitor.lock:  # what was seen: no status at all, or one without the streams
+            received, status = monitor.recorder_status_count - seen, monitor.recorder_status
+        raise JumpError(f"{error} ({received} recorder statuses received meanwhile; the last: "
+                        f"recording={status.get('recording')}, "
+                        f"written_per_topic={status.get('written_per_topic')})") from error
 
 
 def start_session(
