@@ -749,7 +749,7 @@ class Cia402Bus(DriveReadings[Cia402Status]):
                 self.consecutive_missed_by_joint = [
                     count + 1 if status.fresh != 3 else 0
                     for count, status in zip(self.consecutive_missed_by_joint, self.status)]
-            else:
+            elif self.consecutive_missed:
                 self.consecutive_missed = 0
                 self.consecutive_missed_by_joint = [0] * len(self.joints)
             for status in self.status:
