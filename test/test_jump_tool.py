@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 from types import SimpleNamespace
 
 import pytest
@@ -41,10 +42,12 @@ def _later(action, delay_s: float = 0.1) -> threading.Timer:
 
 def test_the_wait_ends_on_a_fresh_status_with_both_streams_written() -> None:
     monitor = _Monitor()
-    monitor.receive(recording="True", written_per_topic="/leg1/joint_states:5")  # before: old
-    _later(lambda: monitor.receive(
-        recording="True", written_per_topic="/leg1/joint_states:9,/leg1/qddleg/wrench:3"))
+    both = "/leg1/joint_states:9,/leg1/qddleg/wrench:3"
+    monitor.receive(recording="True", written_per_topic=both)  # before the wait: not counted
+    _later(lambda: monitor.receive(recording="True", written_per_topic=both), delay_s=0.2)
+    started = time.monotonic()
     wait_for_recorder_streams(monitor, _Processes(), 5.0)
+    assert time.monotonic() - started >= 0.15  # it waited for the fresh one
     assert monitor.recorder_status_count == 2
 
 
