@@ -332,6 +332,13 @@ def test_envelope_cut_lowers_the_feedforward_the_drive_gets(rig) -> None:
 CIA402_SIM_ARGS = ("--ros-args", "--params-file", "config/hardware_bridge_cia402_sim.yaml")
 
 
+CIA402_HOLD_GAINS = ((5.0, 5.0), (0.15, 0.15))
+"""kp (N m/rad), kd (N m s/rad) of the hold on simulated CiA 402 drives. The host computes the
+PD and a drive holds its target torque until the next SYNC: with the joints' 1.8e-3 kg m^2 this
+zero-order hold is stable for cycle gaps below 24 ms (zeta 0.79), where kp 30, kd 0.8 was stable
+only below 4.5 ms (a fresh clone's loaded run diverged with those, at 26 rad/s)."""
+
+
 def test_backend_with_cia402_drives_holds_a_pose_and_trips_on_emcy(rig) -> None:
     """drive_families cia402: simulated CiA 402 drives behind the same backend; the DriveLaw's
     torque goes out as target torque; an EMCY trips damping then quick stop; reset enables."""
@@ -339,8 +346,8 @@ def test_backend_with_cia402_drives_holds_a_pose_and_trips_on_emcy(rig) -> None:
                      sim_cia402_fault_after_s=[0.0, 2.0])
     q_stand = np.array(standing_pose(LEG))
     target = q_stand + np.array([0.08, -0.06])
-    hold = ActuatorSetpoint(target, np.zeros(2), np.array([30.0, 30.0]), np.array([0.8, 0.8]),
-                            np.zeros(2))
+    kp, kd = CIA402_HOLD_GAINS
+    hold = ActuatorSetpoint(target, np.zeros(2), np.array(kp), np.array(kd), np.zeros(2))
     # held within 1 cm and slow (settled, not passing through) well before the knee's fault
     settled = run_until(backend, hold, lambda: np.max(np.abs(
         backend.read()[0].position[1:] - target)) < 0.01 and np.max(np.abs(
@@ -390,7 +397,7 @@ def test_hardware_bridge_node_on_cia402_drives_holds_a_pose(start_node, ros_node
     assert start == pytest.approx(standing_pose(LEG), abs=0.01)
     target = start + np.array([0.1, -0.1])
     assert wait_for(lambda: command_pub.get_subscription_count() > 0, 5.0)
-    hold = setpoint_trajectory_to_msg(SetpointTrajectory.hold(target, (30.0, 30.0), (0.8, 0.8)))
+    hold = setpoint_trajectory_to_msg(SetpointTrajectory.hold(target, *CIA402_HOLD_GAINS))
     deadline = time.monotonic() + 10.0
     sent = 0
     while time.monotonic() < deadline and np.max(np.abs(
