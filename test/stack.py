@@ -3,6 +3,7 @@ monitor of ``qddleg jump`` (streams, controller state, services), plus the helpe
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from pathlib import Path
@@ -92,7 +93,40 @@ class Stack:
         try:
             return self.mon.call(service, **kwargs)
         except JumpError as error:
-            raise JumpError(f"{error}\n--- nodes.log (tail) ---\n{self.log()}") from error
+            raise JumpError(f"{error}\n--- nodes.log (tail) ---\n{self.log()}\n"
+                            f"--- shared memory ---\n{self.shared_memory_report()}") from error
+
+    def shared_memory_report(self) -> str:
+        """Per process (the nodes, this one): the Fast DDS port segments it maps that are not
+        the file now at that path (deleted or re-created since), and the ports it listens on.
+        A writer mapping a stale segment sends into nothing; a listener on one hears nothing."""
+        pids = {name: process.pid for name, process in self.processes.processes.items()
+                if process.poll() is None}
+        pids["test"] = os.getpid()
+        current: dict[int, int] = {}
+        for path in Path("/dev/shm").glob("fastrtps_port*"):
+            with contextlib.suppress(OSError, ValueError):
+                current[int(path.name[len("fastrtps_port"):])] = path.stat().st_ino
+        lines = []
+        for name, pid in pids.items():
+            stale: set[int] = set()
+            listening: set[int] = set()
+            with contextlib.suppress(OSError):
+                for line in Path(f"/proc/{pid}/maps").read_text().splitlines():
+                    if "/dev/shm/fastrtps_port" not in line:
+                        continue
+                    fields = line.split()
+                    port = int(fields[5].rsplit("fastrtps_port", 1)[1])
+                    if line.endswith("(deleted)") or current.get(port) != int(fields[4]):
+                        stale.add(port)
+            with contextlib.suppress(OSError):
+                for task in Path(f"/proc/{pid}/task").iterdir():
+                    comm = (task / "comm").read_text().strip()
+                    if comm.startswith("dds.shm.") and comm[len("dds.shm."):].isdigit():
+                        listening.add(int(comm[len("dds.shm."):]))
+            lines.append(f"{name} (pid {pid}): listens on {sorted(listening)}, "
+                         f"maps stale segments of ports {sorted(stale)}")
+        return "\n".join(lines)
 
     def restart(self, name: str, ready_text: str, timeout_s: float = 120.0) -> None:
         """Start the killed node ``name`` again and wait until it logs ``ready_text``.
