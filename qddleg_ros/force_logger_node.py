@@ -24,6 +24,7 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidTopicNameException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -277,8 +278,14 @@ class ForceLoggerNode(Node):
                     contract_qos,
                 )
         self._poll_graph()
-        self.create_timer(float(self.values["graph_poll_s"]), self._poll_graph)
-        self.create_timer(float(self.values["diagnostics_period_s"]), self._publish_diagnostics)
+        # On the steady clock, as every timer of the controller and the bridges: the health of
+        # a recorder must not wait for /clock. With use_sim_time (lockstep) these timers ran on
+        # sim time, which rclpy's EventsExecutor does not fully support (rclcpp#2457's
+        # TimersManager); a fresh-clone run once got no status for 30 s while the sim ran.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(float(self.values["graph_poll_s"]), self._poll_graph, clock=steady)
+        self.create_timer(float(self.values["diagnostics_period_s"]), self._publish_diagnostics,
+                          clock=steady)
         if self.values["autostart"]:
             self.start_recording()
 

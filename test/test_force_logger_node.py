@@ -426,3 +426,31 @@ def test_live_return_map_is_published_while_hopping(start_node, ros_node, tmp_pa
     assert float(values["slope"]) == pytest.approx(0.5, abs=1e-3)
     assert float(values["fixed_point_m"]) == pytest.approx(0.3, abs=1e-4)
     assert values["verdict"] == "stable" and values["hops"] == "6"
+
+
+def test_recorder_status_keeps_coming_while_the_sim_clock_stands_still(start_node, ros_node,
+                                                                       tmp_path):
+    """With use_sim_time (lockstep) and /clock standing still at 5 s: the recorder's status
+    still comes once per diagnostics_period_s of wall time, stamped 5 s. On the node's clock it
+    waited for /clock to advance (a fresh-clone run once saw no status for 30 s while the
+    recorder wrote 106683 messages)."""
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock as ClockMsg
+
+    start_node("force-logger", "--ros-args", "-p", f"output_dir:={tmp_path}",
+               "-p", "use_sim_time:=true", "-p", "diagnostics_period_s:=0.5")
+    clock_pub = ros_node.create_publisher(ClockMsg, names.CLOCK_TOPIC, qos.STATE_QOS)
+    stamps: list[float] = []
+
+    def on_diag(msg):
+        if any(status.name == "qddleg force_logger: recorder" for status in msg.status):
+            stamps.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+
+    ros_node.create_subscription(DiagnosticArray, names.DIAGNOSTICS_TOPIC, on_diag,
+                                 qos.STATUS_QOS)
+    ros_node.create_timer(0.1, lambda: clock_pub.publish(ClockMsg(clock=Time(sec=5))))
+    assert spin_until(ros_node, lambda: bool(stamps) and stamps[-1] == 5.0, 20.0), stamps
+    first = len(stamps)
+    spin_until(ros_node, lambda: False, 3.0)  # /clock stands at 5 s
+    assert len(stamps) - first >= 3, stamps  # about 6 in 3 s of wall time
+    assert stamps[-1] == 5.0  # stamped with the node's (sim) time
