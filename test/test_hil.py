@@ -222,12 +222,23 @@ def test_force_sensor_streams_the_ground_force_through_the_mounting(hil) -> None
 def test_realtime_plant_follows_the_wall_clock(hil) -> None:
     backend = hil(timing="realtime", netft_enabled=False)
     assert not backend.simulates_time
-    started = time.monotonic()
-    while time.monotonic() - started < 0.2:
-        backend.advance(0.001, hold_stand())
+    # Bounds from the clock readings around the advances, not a tolerance on the loop's
+    # timing (a loaded host once slept 12 ms after the last advance): the plant's origin is
+    # read during the first advance, the present during the last, whole 1 ms steps taken.
+    first_before = time.monotonic()
+    backend.advance(0.001, hold_stand())
+    first_after = time.monotonic()
+    while True:
         time.sleep(0.001)
-    elapsed = time.monotonic() - started
-    assert backend.plant.now_s() == pytest.approx(elapsed - backend.plant.skipped_s, abs=0.01)
+        last_before = time.monotonic()
+        backend.advance(0.001, hold_stand())
+        last_after = time.monotonic()
+        if last_after - first_before >= 0.2:
+            break
+    now, skipped, dt = backend.plant.now_s(), backend.plant.skipped_s, backend.plant.stand.dt_s
+    assert now <= last_after - first_before - skipped + 1e-9
+    assert now >= last_before - first_after - skipped - dt - 1e-9
+    assert now > 0.0  # the plant ran
 
 
 # --- end to end -----------------------------------------------------------------------------
