@@ -72,6 +72,44 @@ MIDDLEWARE_DEAF_EXIT_CODE = 75
 (EX_TEMPFAIL): it would receive nothing again, and ``qddleg bringup`` starts it anew."""
 
 
+def shared_memory_ports(
+    pid: int | str = "self",
+) -> tuple[set[int], dict[int, list[tuple[int, bool]]]]:
+    """The Fast DDS shared-memory ports process ``pid`` listens on (its ``dds.shm.<port>``
+    threads), and per port segment it maps, its mappings as (inode, deleted). Empty where
+    ``/proc`` cannot be read."""
+    listening: set[int] = set()
+    mapped: dict[int, list[tuple[int, bool]]] = {}
+    task_dir = f"/proc/{pid}/task"
+    try:
+        tasks = os.listdir(task_dir)
+    except OSError:
+        return listening, mapped
+    for task in tasks:
+        try:
+            with open(f"{task_dir}/{task}/comm") as handle:
+                name = handle.read().strip()
+        except OSError:
+            continue
+        match = re.fullmatch(r"dds\.shm\.(\d+)", name)
+        if match:
+            listening.add(int(match.group(1)))
+    try:
+        with open(f"/proc/{pid}/maps") as handle:
+            lines = [line for line in handle if SHARED_MEMORY_PORT_PREFIX in line]
+    except OSError:
+        return listening, mapped
+    for line in lines:
+        rest = line[line.index(SHARED_MEMORY_PORT_PREFIX) + len(SHARED_MEMORY_PORT_PREFIX):]
+        digits = re.match(r"\d+", rest)
+        if digits is None:
+            continue
+        inode = int(line.split()[4])
+        mapped.setdefault(int(digits.group(0)), []).append(
+            (inode, rest.rstrip().endswith("(deleted)")))
+    return listening, mapped
+
+
 def orphaned_shared_memory_ports(pid: int | str = "self") -> list[int]:
     """Shared-memory ports this process listens on whose segment is mapped only as deleted.
 
@@ -82,38 +120,9 @@ def orphaned_shared_memory_ports(pid: int | str = "self") -> list[int]:
     the unlinked segment and received nothing -- no sample, no service request -- for as long
     as it ran, while its own publications went out.
     """
-    listening: set[int] = set()
-    task_dir = f"/proc/{pid}/task"
-    try:
-        tasks = os.listdir(task_dir)
-    except OSError:
-        return []
-    for task in tasks:
-        try:
-            with open(f"{task_dir}/{task}/comm") as handle:
-                name = handle.read().strip()
-        except OSError:
-            continue
-        match = re.fullmatch(r"dds\.shm\.(\d+)", name)
-        if match:
-            listening.add(int(match.group(1)))
-    if not listening:
-        return []
-    live: set[int] = set()
-    deleted: set[int] = set()
-    try:
-        with open(f"/proc/{pid}/maps") as handle:
-            lines = [line for line in handle if SHARED_MEMORY_PORT_PREFIX in line]
-    except OSError:
-        return []
-    for line in lines:
-        rest = line[line.index(SHARED_MEMORY_PORT_PREFIX) + len(SHARED_MEMORY_PORT_PREFIX):]
-        digits = re.match(r"\d+", rest)
-        if digits is None:
-            continue
-        port = int(digits.group(0))
-        (deleted if rest.rstrip().endswith("(deleted)") else live).add(port)
-    return sorted(port for port in listening if port in deleted and port not in live)
+    listening, mapped = shared_memory_ports(pid)
+    return sorted(port for port in listening
+                  if port in mapped and all(deleted for _, deleted in mapped[port]))
 
 
 class _DeafPortWatch:

@@ -16,6 +16,7 @@ from qddleg_core.jump_metrics import analyse
 from qddleg_core.leg import config_path, load_leg_description
 from qddleg_msgs_py import names
 from qddleg_msgs_py.conversions import diagnostics_from_msg
+from qddleg_ros.node_support import shared_memory_ports
 from qddleg_ros.tools.bringup import ProcessSet, node_set
 from qddleg_ros.tools.jump import (
     JumpError,
@@ -109,23 +110,11 @@ class Stack:
                 current[int(path.name[len("fastrtps_port"):])] = path.stat().st_ino
         lines = []
         for name, pid in pids.items():
-            stale: set[int] = set()
-            listening: set[int] = set()
-            with contextlib.suppress(OSError):
-                for line in Path(f"/proc/{pid}/maps").read_text().splitlines():
-                    if "/dev/shm/fastrtps_port" not in line:
-                        continue
-                    fields = line.split()
-                    port = int(fields[5].rsplit("fastrtps_port", 1)[1])
-                    if line.endswith("(deleted)") or current.get(port) != int(fields[4]):
-                        stale.add(port)
-            with contextlib.suppress(OSError):
-                for task in Path(f"/proc/{pid}/task").iterdir():
-                    comm = (task / "comm").read_text().strip()
-                    if comm.startswith("dds.shm.") and comm[len("dds.shm."):].isdigit():
-                        listening.add(int(comm[len("dds.shm."):]))
+            listening, mapped = shared_memory_ports(pid)
+            stale = [port for port, maps in sorted(mapped.items())
+                     if any(deleted or current.get(port) != inode for inode, deleted in maps)]
             lines.append(f"{name} (pid {pid}): listens on {sorted(listening)}, "
-                         f"maps stale segments of ports {sorted(stale)}")
+                         f"maps stale segments of ports {stale}")
         return "\n".join(lines)
 
     def restart(self, name: str, ready_text: str, timeout_s: float = 120.0) -> None:
